@@ -304,3 +304,19 @@ def test_tilt_outside_the_sane_range(tmp_path, capsys):
     assert main(["import", *paths, "--out", str(out), "--tilt-deg", "0", "95"]) == 1
     _refused(capsys, "tilt_1.tif", "95°", "−90…90°")
     assert _nothing_left(out)
+
+
+def test_a_tilt_axis_given_on_the_command_line_replaces_the_assumption(tmp_path, capsys):
+    paths = []
+    for i in range(2):
+        paths.append(tmp_path / f"frame{i}.png")
+        cv2.imwrite(str(paths[-1]), sample_indices(seed=i))
+    out = tmp_path / "ds"
+    code = main(["import", *map(str, paths), "--out", str(out), "--pixel-size-nm", "12.5",
+                 "--tilt-start", "-5", "--tilt-step", "10", "--tilt-axis-deg", "30"])
+    assert code == 0
+    capsys.readouterr()
+    metadata = read_dataset(out).metadata
+    assert metadata["tilt_axis_from"] == "command line"
+    assert metadata["tilt_axis_image_deg"] == 30.0
+    assert not [note for note in metadata["notes"] if "tilt axis" in note]

@@ -295,6 +295,8 @@ def build_sem_dataset(
         ))
         arrays.append(image.image)
     notes = list(dict.fromkeys(note for image in images for note in image.notes))
+    if config.tilt_axis_deg is not None:  # the command line settles the axis: no guesses
+        notes = [note for note in notes if "tilt axis" not in note]
     dataset = Dataset(
         kind=config.kind,
         camera=camera,
