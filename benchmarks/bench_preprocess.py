@@ -11,12 +11,13 @@ by the robot's in-situ error (N(0, 0.8 px) per axis, clipped to the paper's ±2 
   anchor of the first view, for the refinements ``corner``, ``affine``, ``translation``,
   on the denoised frames (as in the paper);
 * PSNR gain (dB) of each NLM method against the noise-free twin (``RenderedView.clean``):
-  NLM-SAP (default), square-patch NLM after the same stabilisation, the paper's plain NLM
-  with one σ, OpenCV's NLM;
+  NLM-SAP (default), NLM-SAP with SURE also choosing h (``nlm_hsure``), square-patch NLM
+  after the same stabilisation, the paper's plain NLM with one σ, OpenCV's NLM;
 * NLM time per 640×480 frame (a 640×480 view of the same cantilever).
 
 ``--cases`` picks any of segmentation, tracking, psnr, speed (default all). The issue's
-full-turn tracking figure: ``--step-deg 1 --views 360 --cases tracking``. Run under the CPU
+full-turn tracking figure: ``--step-deg 1 --views 360 --cases tracking``; the series of
+``tests/preprocess/test_simulated.py``: ``--step-deg 20 --views 18 --seed 11``. Run under the CPU
 lock: ``flock /tmp/semrecon-cpu.lock python benchmarks/bench_preprocess.py [--json FILE]``.
 """
 

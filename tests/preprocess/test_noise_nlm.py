@@ -4,6 +4,7 @@ and NLM-SAP (per-shape NLM, its SURE, the risk-weighted blend) against analytic 
 import numpy as np
 import pytest
 
+from semrecon.core.errors import ConfigError
 from semrecon.preprocess.nlm_sap import DEFAULT_SHAPES, denoise_nlm_sap, nlm_sure
 from semrecon.preprocess.noise import NoiseModel, estimate_noise_model
 
@@ -96,3 +97,22 @@ def test_sure_predicts_the_true_error_and_half_patches_win_at_a_tip():
     blended = np.mean((denoise_nlm_sap(noisy) - clean) ** 2)
     # Measured: 0.029 against 0.042 for the 5×5 square alone and ≥ 0.033 for any one shape.
     assert blended < 0.8 * errors[0] and blended < min(errors)
+
+
+def test_sure_chooses_the_strength_locally_with_several_h():
+    # Left a smooth ramp, right a texture of 1.2 σ (white noise σ = 1): the large h flattens
+    # the ramp better, the small h keeps the texture; with both, SURE picks per region, so
+    # the blend beats h = 1 on the ramp and h = 2 on the texture (measured: ramp 0.0093
+    # against 0.0125 for h = 1, texture 0.289 against 0.321 for h = 2).
+    rows, cols = np.mgrid[0:96, 0:128]
+    texture = 10.0 + 1.2 * np.sin(2 * np.pi * cols / 7.0) * np.sin(2 * np.pi * rows / 9.0)
+    clean = np.where(cols < 64, 10.0 + 0.02 * cols, texture)
+    noisy = clean + np.random.default_rng(3).normal(0.0, 1.0, clean.shape)
+    ramp, textured = np.s_[:, :60], np.s_[:, 68:]
+    errors = {h: (denoise_nlm_sap(noisy, h=h) - clean) ** 2 for h in (1.0, 2.0, (1.0, 2.0))}
+    assert np.mean(errors[(1.0, 2.0)][ramp]) < 0.85 * np.mean(errors[1.0][ramp])
+    assert np.mean(errors[(1.0, 2.0)][textured]) < 0.95 * np.mean(errors[2.0][textured])
+    assert np.array_equal(denoise_nlm_sap(noisy[:32, :32], h=(1.0,)),
+                          denoise_nlm_sap(noisy[:32, :32], h=1.0))
+    with pytest.raises(ConfigError, match="h"):
+        denoise_nlm_sap(noisy, h=(1.0, -1.0))

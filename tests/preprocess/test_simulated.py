@@ -71,8 +71,13 @@ def test_corner_tracking_follows_the_apex_where_template_alignment_drifts(series
                           "0.045 um (0.22 px) beyond the nominal apex, and the same detector "
                           "on the untextured tip finds points 0.5-0.8 px RMS away; saturated "
                           "bright tip edges bias it outwards by up to 1 px (0.305 px on this "
-                          "series). Strict: once the target is met, XPASS fails the suite and "
-                          "the marker comes off.", strict=True)
+                          "series, 0.311 px on the noise-free twins, so noise is not the "
+                          "limit). Models of the visible apex do worse: silhouette lines "
+                          "intersected 0.45 px, a blurred-wedge fit 0.66 px (noise-free), both "
+                          "finding the apex ~0.4 px beyond the anchor along the tip; the corner "
+                          "detector's blur pulls inwards, which partly cancels that. Strict: "
+                          "once the target is met, XPASS fails the suite and the marker comes "
+                          "off.", strict=True)
 def test_anchor_tracking_meets_the_issue_target(series):
     _, denoised, anchors = series
     assert _tracking_rms(denoised, anchors, "corner") <= 0.3
@@ -86,16 +91,24 @@ def test_nlm_raises_psnr_against_the_noise_free_twin(series):
                        - _psnr(v.image, v.clean) for v in views])
     plain = np.array([_psnr(denoise_nlm(v.image, method="nlm_plain"), v.clean)
                       - _psnr(v.image, v.clean) for v in views])
-    # Measured here: 5.4 dB on average over the turn (4.0-7.8 dB per view) for the default
-    # NLM-SAP, 4.9 dB for square patches, both after variance stabilisation.
+    hsure = np.array([_psnr(denoise_nlm(v.image, method="nlm_hsure"), v.clean)
+                      - _psnr(v.image, v.clean) for v in views])
+    # Measured here: 5.34 dB on average over the turn (4.0-7.8 dB per view) for the default
+    # NLM-SAP, 4.9 dB for square patches, both after variance stabilisation; 5.56 dB when
+    # SURE also chooses h between 1 and 2 σ.
     assert gains.mean() >= 5.0 and gains.min() >= 3.5
     assert gains.mean() >= square.mean() + 0.2
     assert gains.mean() >= plain.mean() + 3.0
+    assert hsure.mean() >= gains.mean() + 0.1
 
 
 @pytest.mark.xfail(reason="issue 5 target NOT met on these 128 px tip crops: NLM-SAP gains "
-                          "5.4 dB on average (4.0-7.8 dB per view; 6.0 dB mean on the "
-                          "bench's 1 and 3 deg series); strict, like the tracking target",
+                          "5.34 dB on average (4.0-7.8 dB per view), 5.56 dB with SURE also "
+                          "choosing h ('nlm_hsure'), 5.55 dB with a 21x21 search; SURE's "
+                          "per-pixel choice is the limit (choosing the shape and h by the "
+                          "true error would give 6.75 dB), not the estimates; pilot-guided "
+                          "two-stage NLM, twicing, more patch shapes and non-local risk "
+                          "averaging all measured worse. Strict, like the tracking target",
                    strict=True)
 def test_nlm_meets_the_issue_target(series):
     views, denoised, _ = series

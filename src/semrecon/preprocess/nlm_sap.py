@@ -24,6 +24,13 @@ differences.
 The loop runs over the search offsets (Darbon et al. 2008): per offset one image of squared
 differences, one box filter per patch shape (OpenCV, with the shape's anchor), one weight
 image — O(pixels · offsets · shapes), no per-pixel Python.
+
+Several filtering strengths ``h`` (:func:`denoise_nlm_sap` with a sequence) add one estimate
+per shape and strength to the blend, so SURE also picks the strength locally — small h on
+texture, large h on flat faces (Duval, Aujol & Gousseau 2011, "A bias-variance approach for
+the nonlocal means", SIAM J. Imaging Sci. 4, choose h per pixel by SURE the same way).
+Measured on the virtual SEM's cantilever tip crops (``benchmarks/bench_preprocess.py``):
+h = (1, 2) gains ≈ 0.2 dB over h = 1 at twice the cost, so it is an option, not the default.
 """
 
 from __future__ import annotations
@@ -199,7 +206,7 @@ def denoise_nlm_sap(
     *,
     shapes=DEFAULT_SHAPES,
     search_radius: int = 6,
-    h: float = 1.0,
+    h: float | tuple[float, ...] = 1.0,
     sigma: float = 1.0,
     risk_window: int = 5,
     temperature: float = 0.3,
@@ -211,8 +218,11 @@ def denoise_nlm_sap(
     ----------
     values : ndarray, shape (H, W)
         Image with white Gaussian noise of standard deviation ``sigma``.
-    shapes, search_radius, h, sigma
+    shapes, search_radius, sigma
         See :func:`nlm_sure`.
+    h : float or sequence of float
+        Filtering parameter(s) in units of ``sigma`` (see :func:`nlm_sure`); with several,
+        every shape is run with every strength and SURE blends all the estimates.
     risk_window : int
         Side of the square over which each estimate's SURE is averaged (px): one pixel's
         SURE is as noisy as the pixel itself.
@@ -228,13 +238,17 @@ def denoise_nlm_sap(
     """
     if not shapes:
         raise ConfigError("NLM-SAP needs at least one patch shape.")
-    if search_radius < 1 or h <= 0 or sigma <= 0 or risk_window < 1 or temperature <= 0:
-        raise ConfigError(f"NLM-SAP needs search_radius ≥ 1, h, sigma and temperature > 0 and "
-                          f"risk_window ≥ 1; got {search_radius}, {h}, {sigma}, {temperature} "
-                          f"and {risk_window}.")
-    estimates, risks = nlm_sure(values, shapes, search_radius=search_radius, h=h, sigma=sigma,
-                                noise_share=noise_share)
-    for s in range(len(shapes)):
+    strengths = tuple(np.atleast_1d(np.asarray(h, dtype=np.float64)).tolist())
+    if (search_radius < 1 or not strengths or min(strengths) <= 0 or sigma <= 0
+            or risk_window < 1 or temperature <= 0):
+        raise ConfigError(f"NLM-SAP needs search_radius ≥ 1, h (each), sigma and temperature "
+                          f"> 0 and risk_window ≥ 1; got {search_radius}, {h}, {sigma}, "
+                          f"{temperature} and {risk_window}.")
+    pairs = [nlm_sure(values, shapes, search_radius=search_radius, h=strength, sigma=sigma,
+                      noise_share=noise_share) for strength in strengths]
+    estimates = pairs[0][0] if len(pairs) == 1 else np.concatenate([e for e, _ in pairs])
+    risks = pairs[0][1] if len(pairs) == 1 else np.concatenate([r for _, r in pairs])
+    for s in range(len(risks)):
         risks[s] = cv2.boxFilter(risks[s], -1, (risk_window, risk_window),
                                  borderType=cv2.BORDER_REFLECT)
     risks -= risks.min(axis=0, keepdims=True)
