@@ -107,7 +107,8 @@ def write_nerf_run(root: Path, *, dataset: Path | None = None, full: bool = True
     frames = [Image.fromarray((rng.random((16, 24)) * 255).astype(np.uint8)) for _ in range(4)]
     frames[0].save(root / "turntable.gif", save_all=True, append_images=frames[1:], loop=0,
                    duration=100)
-    trimesh.creation.icosphere(2, radius=4000.0).export(root / "mesh.ply")
+    # Not the truth mesh's size: a copy of the same file would be drawn only once.
+    trimesh.creation.icosphere(2, radius=3600.0).export(root / "mesh.ply")
     np.save(root / "depth_view_001.npy", sphere_depth())
     return root
 
@@ -143,10 +144,22 @@ def write_tracking_log(root: Path) -> Path:
     return root
 
 
-def write_demo(root: Path) -> Path:
-    """A demo-like folder: an acquisition dataset, a radiance-field run, an EPI run."""
+def write_demo(root: Path, *, summary: bool = False) -> Path:
+    """A demo-like folder: an acquisition dataset, a radiance-field run, an EPI run; with
+    ``summary`` also ``semrecon demo``'s ``demo_summary.json`` and the run's metrics in
+    ``eval/`` (as the demo writes them)."""
     dataset = write_tiny_dataset(root / "cantilever-data", acquisition=True)
     write_tracking_log(dataset)
-    write_nerf_run(root / "cantilever-nerf", dataset=dataset)
+    nerf = write_nerf_run(root / "cantilever-nerf", dataset=dataset)
     write_epi_run(root / "cube-epi")
+    if summary:
+        (nerf / "eval").mkdir()
+        (nerf / "metrics.json").rename(nerf / "eval" / "metrics.json")
+        payload = {"format": "semrecon-demo", "settings": {"preset": "tiny", "seed": 0,
+                                                           "rotation_size": [96, 72]},
+                   "stage_seconds": {"cantilever-data": 3.5, "cantilever-nerf": 12.3},
+                   "results": {"cantilever": {"psnr": 33.5, "ssim": 0.981},
+                               "cube": {"cube_check_failed": "no outline found."}},
+                   "stage_seconds_total": 15.8, "this_call_wall_seconds": 17.0}
+        (root / "demo_summary.json").write_text(json.dumps(payload))
     return root

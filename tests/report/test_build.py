@@ -87,6 +87,49 @@ def test_viewer_payload_decodes_to_the_model(demo_report):
     assert np.allclose(np.linalg.norm(positions, axis=1), 4000.0, rtol=1e-4)
 
 
+def test_demo_folder_is_summarised_and_its_eval_joins_the_run(tmp_path):
+    root = write_demo(tmp_path / "demo", summary=True)
+    report = assemble_report(root)
+    labels = [part.label for part in report.parts]
+    assert "cantilever-nerf/eval" not in labels  # the evaluation is part of its run
+    demo = report.parts[0]
+    assert demo.label == "." and demo.kinds == ("demo",)
+    assert "demo — semrecon demo" in report.html
+    assert "radiance-field run" not in report.html.split("cantilever-data")[0].split(
+        "Against the papers")[-1]
+    assert not report.left_out, report.left_out
+    assert "left out" not in report.html
+    section = next(s for p, s in report.sections if p is demo)
+    assert section.title == "The demo" and "12.3 s" in section.body
+    assert "no outline found." in section.body and "96 × 72" in section.body
+    nerf = next(p for p in report.parts if p.label == "cantilever-nerf")
+    assert "nerf" in nerf.kinds and nerf.flat_metrics["psnr"] == 33.5
+    # The demo's own summary is not a run of its own in the papers' table.
+    papers = report.html.split('id="papers"', 1)[1].split("</table>", 1)[0]
+    assert "(.:" not in papers and "(cantilever-nerf: psnr)" in papers
+
+
+def test_a_mesh_copied_into_two_folders_is_drawn_once(tmp_path):
+    root = write_demo(tmp_path / "demo")
+    truth = root / "cantilever-data" / "truth" / "mesh.ply"
+    (root / "cantilever-nerf" / "mesh.ply").write_bytes(truth.read_bytes())
+    page = assemble_report(root).html
+    assert len(re.findall(r'<canvas class="sr-viewer" data-model="model-\d+"', page)) == 3
+    assert "mesh.ply: the same file as cantilever-data/truth/mesh.ply, drawn there." in page
+
+
+def test_photographs_are_inlined_as_jpeg_and_small_ones_stay_exact():
+    from semrecon.report.figures import image_png, photo_uri
+
+    rng = np.random.default_rng(0)
+    photo = np.clip(0.4 + 0.1 * rng.standard_normal((300, 400)), 0, 1)  # a noisy SEM image
+    uri = photo_uri(photo, max_side_px=720)
+    assert uri.startswith("data:image/jpeg;base64,")
+    assert len(base64.b64decode(uri.split(",", 1)[1])) < 0.6 * len(image_png(photo))
+    # Enlarged tiny images keep their pixels exact (PNG).
+    assert photo_uri(photo[:20, :30]).startswith("data:image/png;base64,")
+
+
 def test_missing_sections_are_noted_not_fatal(tmp_path):
     run = write_nerf_run(tmp_path / "run", full=False)  # metrics and settings only
     report = assemble_report(run)

@@ -72,6 +72,21 @@ def test_page_model_respects_the_limits(tmp_path):
     assert np.array_equal(cloud.positions, again.positions)
 
 
+def test_a_coloured_mesh_is_thinned_with_its_colours(tmp_path):
+    sphere = trimesh.creation.icosphere(5, radius=10.0)
+    # Red above the equator, blue below: clustering must average each side's colour.
+    upper = sphere.vertices[:, 2] > 0
+    colours = np.where(upper[:, None], [255, 0, 0, 255], [0, 0, 255, 255]).astype(np.uint8)
+    trimesh.Trimesh(sphere.vertices, sphere.faces, vertex_colors=colours,
+                    process=False).export(tmp_path / "coloured.ply")
+    model = load_page_model(tmp_path / "coloured.ply", max_faces=3000)
+    assert model.kind == "mesh" and len(model.indices) <= 3000
+    assert model.colored_by == "vertex colours" and len(model.colors) == len(model.positions)
+    top = model.positions[:, 2] > 2.0  # cells wholly above the equator stay pure red
+    assert np.all(model.colors[top] == [255, 0, 0])
+    assert np.all(model.colors[model.positions[:, 2] < -2.0] == [0, 0, 255])
+
+
 def test_ply_units_and_intensity_are_read(tmp_path):
     header = ("ply\nformat ascii 1.0\ncomment units nm\nelement vertex 3\nproperty float x\n"
               "property float y\nproperty float z\nproperty uchar intensity\nend_header\n")

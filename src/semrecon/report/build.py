@@ -21,8 +21,8 @@ from semrecon.report.html import Section, page_html
 __all__ = ["Report", "ReportConfig", "assemble_report", "build_report", "write_report"]
 
 #: Readable names of the part kinds, for headings.
-KIND_NAMES = {"nerf": "radiance-field run", "epi": "EPI run", "acquisition": "acquisition",
-              "dataset": "dataset", "run": "run"}
+KIND_NAMES = {"demo": "semrecon demo", "nerf": "radiance-field run", "epi": "EPI run",
+              "acquisition": "acquisition", "dataset": "dataset", "run": "run"}
 
 
 @dataclass
@@ -60,9 +60,10 @@ def _heading(part: RunPart, root: Path) -> str:
     return f"{where} — {kinds}" + (f" ({specimen})" if specimen else "")
 
 
-def _safe_sections(part: RunPart, config: ReportConfig, counter, anchor: str) -> list[Section]:
+def _safe_sections(part: RunPart, config: ReportConfig, counter, anchor: str,
+                   shown_models: dict[str, str]) -> list[Section]:
     try:
-        return section_builders.part_sections(part, config, counter, anchor)
+        return section_builders.part_sections(part, config, counter, anchor, shown_models)
     except Exception as error:  # a report shows what it can; one bad part must not sink it
         return [Section("Part", note=f"could not be built ({type(error).__name__}: {error}).",
                         anchor=f"{anchor}-error")]
@@ -82,9 +83,10 @@ def assemble_report(path: str | os.PathLike, *, config: ReportConfig | None = No
     numbers = itertools.count()
     report = Report(html="", parts=parts)
     blocks = []
+    shown_models: dict[str, str] = {}  # a mesh copied into several folders is drawn once
     for index, part in enumerate(progress(parts, desc="report", unit="part")):
         anchor = _anchor(part.label, index)
-        sections = _safe_sections(part, config, lambda: next(numbers), anchor)
+        sections = _safe_sections(part, config, lambda: next(numbers), anchor, shown_models)
         report.sections.extend((part, s) for s in sections)
         blocks.append((anchor, _heading(part, root), sections))
     title = config.title or f"semrecon report: {root.resolve().name}"

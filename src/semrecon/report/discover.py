@@ -46,6 +46,10 @@ SKIPPED_FOLDERS = {"images", "masks", "raw", "templates", "__pycache__", "node_m
 #: A dataset's own subfolders: never report parts of their own (``acquisition/`` is the
 #: acquisition's journal, see :mod:`semrecon.acquire.journal`).
 DATASET_OWN_FOLDERS = {"images", "masks", "truth", "acquisition", "raw"}
+#: Folders that hold a run's evaluation: part of the run above them, not parts of their own.
+EVALUATION_FOLDERS = {"eval", "evaluation"}
+#: The ``format`` of ``semrecon demo``'s summary file (``demo_summary.json``).
+DEMO_FORMAT = "semrecon-demo"
 #: Deepest folder level searched below the report's root.
 MAX_DEPTH = 4
 #: Metric names that mark a JSON object as results rather than settings.
@@ -96,6 +100,10 @@ class RunPart:
         Meshes and point clouds (not the dataset's truth mesh).
     checkpoints : list of Path
         Training checkpoints (shown only as a fact).
+    demo : (Path, dict) or None
+        ``semrecon demo``'s summary when this folder is a demo folder (its settings, stage
+        wall times and headline figures; the figures are the stage parts' own, so they are
+        not metrics of this part).
     """
 
     root: Path
@@ -112,6 +120,7 @@ class RunPart:
     depth_arrays: list[Path] = field(default_factory=list)
     models: list[Path] = field(default_factory=list)
     checkpoints: list[Path] = field(default_factory=list)
+    demo: tuple[Path, dict[str, Any]] | None = None
 
     # ----------------------------------------------------------------- derived facts
 
@@ -143,8 +152,11 @@ class RunPart:
 
     @property
     def kinds(self) -> tuple[str, ...]:
-        """What the part is, most specific first: ``nerf``, ``epi``, ``acquisition``,
-        ``dataset``, ``run``."""
+        """What the part is, most specific first: ``demo``, ``nerf``, ``epi``,
+        ``acquisition``, ``dataset``, ``run``."""
+        if self.demo is not None and not (self.metrics or self.dataset or self.models
+                                          or self.depth_arrays or self.render_pairs):
+            return ("demo",)
         kinds = []
         keys = {k.rsplit(".", 1)[-1].lower() for k in self.flat_metrics}
         words = self._words()
@@ -255,7 +267,8 @@ def discover_parts(root: str | Path) -> list[RunPart]:
 
 
 def _has_content(part: RunPart) -> bool:
-    return bool(part.dataset or part.dataset_problem or part.metrics or part.settings
+    return bool(part.demo or part.dataset or part.dataset_problem or part.metrics
+                or part.settings
                 or part.histories or part.tracking or any(part.figures.values())
                 or part.depth_arrays or part.models)
 
@@ -278,7 +291,8 @@ def _visit(root: Path, folder: Path, part: RunPart | None, depth: int,
            parts: list[RunPart]) -> None:
     inside_dataset = part is not None and part.dataset is not None and (
         folder.relative_to(part.root).parts[0] in DATASET_OWN_FOLDERS)
-    if part is None or (not inside_dataset and _is_part_folder(folder)):
+    joins_run = part is not None and folder.name.lower() in EVALUATION_FOLDERS
+    if part is None or (not inside_dataset and not joins_run and _is_part_folder(folder)):
         part = RunPart(root=folder, label=_label(root, folder))
         parts.append(part)
         _read_dataset_into(part)
@@ -380,6 +394,10 @@ def _add_file(part: RunPart, path: Path) -> None:
         _add_tables(part, path, load_tables(path))
     elif suffix == ".json":
         payload = load_json(path)
+        if (isinstance(payload, dict) and payload.get("format") == DEMO_FORMAT
+                and path.parent == part.root):
+            part.demo = (path, payload)
+            return
         kind = _classify_json(path, payload)
         if kind == "metrics" and _in_dataset_folder(part, path):
             kind = "settings"  # e.g. the acquisition journal's header: how, not how well

@@ -30,6 +30,7 @@ __all__ = [
     "history_figure",
     "image_png",
     "nice_length",
+    "photo_uri",
     "tracking_figure",
 ]
 
@@ -51,14 +52,9 @@ def figure_png(figure: Figure) -> bytes:
     return buffer.getvalue()
 
 
-def image_png(image: np.ndarray | str | Path, *, max_side_px: int = 720,
-              min_side_px: int = 240) -> bytes:
-    """An 8-bit PNG of a grey image (float in [0, 1]) or an image file, sized for the page.
-
-    Colour files keep their colours; 16-bit files are scaled to 8 bits. Images longer than
-    ``max_side_px`` are downscaled (Lanczos); tiny ones are enlarged by a whole factor
-    (nearest neighbour, so pixels stay visible as pixels) up to ``min_side_px``.
-    """
+def _page_picture(image: np.ndarray | str | Path, max_side_px: int, min_side_px: int
+                  ) -> tuple[Image.Image, bool]:
+    """The picture sized for the page, and whether it was enlarged (see :func:`image_png`)."""
     if isinstance(image, str | Path):
         with Image.open(image) as opened:
             if opened.mode in ("RGB", "RGBA", "L", "P", "LA"):
@@ -70,14 +66,45 @@ def image_png(image: np.ndarray | str | Path, *, max_side_px: int = 720,
     scale = max_side_px / max(picture.size)
     if scale < 1:
         size = (max(1, round(picture.width * scale)), max(1, round(picture.height * scale)))
-        picture = picture.resize(size, Image.Resampling.LANCZOS)
-    elif max(picture.size) < min_side_px:
+        return picture.resize(size, Image.Resampling.LANCZOS), False
+    if max(picture.size) < min_side_px:
         factor = min_side_px // max(picture.size) + 1
-        picture = picture.resize((picture.width * factor, picture.height * factor),
-                                 Image.Resampling.NEAREST)
+        return picture.resize((picture.width * factor, picture.height * factor),
+                              Image.Resampling.NEAREST), True
+    return picture, False
+
+
+def image_png(image: np.ndarray | str | Path, *, max_side_px: int = 720,
+              min_side_px: int = 240) -> bytes:
+    """An 8-bit PNG of a grey image (float in [0, 1]) or an image file, sized for the page.
+
+    Colour files keep their colours; 16-bit files are scaled to 8 bits. Images longer than
+    ``max_side_px`` are downscaled (Lanczos); tiny ones are enlarged by a whole factor
+    (nearest neighbour, so pixels stay visible as pixels) up to ``min_side_px``.
+    """
+    picture, _ = _page_picture(image, max_side_px, min_side_px)
     buffer = io.BytesIO()
     picture.save(buffer, format="PNG", optimize=True)
     return buffer.getvalue()
+
+
+#: JPEG quality of photographs on the page: SEM noise makes PNGs of them 3-5× bigger, and
+#: at this quality the compression error stays well below that noise.
+PHOTO_JPEG_QUALITY = 88
+
+
+def photo_uri(image: np.ndarray | str | Path, *, max_side_px: int = 720,
+              min_side_px: int = 240) -> str:
+    """A photograph (an SEM image, a render, a contact sheet) as a ``data:`` URI, sized as
+    :func:`image_png`: JPEG, except PNG where transparency or enlarged pixels must stay
+    exact."""
+    picture, enlarged = _page_picture(image, max_side_px, min_side_px)
+    buffer = io.BytesIO()
+    if enlarged or picture.mode not in ("L", "RGB"):
+        picture.save(buffer, format="PNG", optimize=True)
+        return data_uri(buffer.getvalue(), "image/png")
+    picture.save(buffer, format="JPEG", quality=PHOTO_JPEG_QUALITY, optimize=True)
+    return data_uri(buffer.getvalue(), "image/jpeg")
 
 
 def _grey(image: np.ndarray) -> Image.Image:

@@ -7,6 +7,7 @@ saying what it looks for when the part lacks it.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -80,9 +81,9 @@ def renders_section(part: RunPart, config) -> Section:
             body.append(note_html(str(error)))
             continue
         side = config.max_image_side_px
-        cells = [figure_html(png_uri(figures.image_png(truth, max_side_px=side)),
+        cells = [figure_html(figures.photo_uri(truth, max_side_px=side),
                              f"ground truth: {relative(part, truth_path)}"),
-                 figure_html(png_uri(figures.image_png(render, max_side_px=side)),
+                 figure_html(figures.photo_uri(render, max_side_px=side),
                              f"render: {relative(part, render_path)}")]
         if truth.shape == render.shape:
             mse = float(np.mean((truth - render) ** 2))
@@ -97,7 +98,7 @@ def renders_section(part: RunPart, config) -> Section:
     shown = singles[: config.max_views]
     if shown:
         body.append('<div class="grid">' + "".join(
-            figure_html(png_uri(figures.image_png(p, max_side_px=config.max_image_side_px)),
+            figure_html(figures.photo_uri(p, max_side_px=config.max_image_side_px),
                         relative(part, p)) for p in shown) + "</div>")
         if len(singles) > len(shown):
             body.append(note_html(f"showing {len(shown)} of {len(singles)} render images."))
@@ -262,7 +263,21 @@ def _model_order(path: Path) -> tuple[int, str]:
     return rank, name
 
 
-def viewer_section(part: RunPart, config, counter: Callable[[], int]) -> Section:
+def _content_key(path: Path) -> str | None:
+    """A file's content hash (the same mesh copied into several folders is shown once)."""
+    try:
+        return hashlib.sha1(path.read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def viewer_section(part: RunPart, config, counter: Callable[[], int],
+                   drawn: dict[str, str] | None = None) -> Section:
+    """The 3-D views of a part's meshes and point clouds (and its dataset's true mesh).
+
+    ``drawn`` maps the content hash of every file already drawn on the page to where it
+    was drawn; a file with the same content is then named, not drawn again.
+    """
     section = Section("3-D view")
     models = sorted(part.models, key=_model_order)[:3]
     dataset = part.dataset
@@ -276,6 +291,11 @@ def viewer_section(part: RunPart, config, counter: Callable[[], int]) -> Section
         return section
     body = []
     for path in models:
+        key = _content_key(path) if drawn is not None else None
+        if key is not None and key in drawn:
+            body.append(note_html(f"{relative(part, path)}: the same file as {drawn[key]}, "
+                                  "drawn there."))
+            continue
         try:
             # The dataset's truth mesh is in nm (docs/conventions.md: dataset lengths).
             model = load_page_model(path, max_points=config.max_points,
@@ -304,6 +324,8 @@ def viewer_section(part: RunPart, config, counter: Callable[[], int]) -> Section
         caption = (f"{relative(part, path)}: {what}{thinned}; box {extent} {units}; "
                    f"coloured by {model.colored_by}. Drag to turn, shift-drag to pan, wheel "
                    "to zoom, double-click to reset.")
+        if key is not None:
+            drawn[key] = f"{part.label}/{relative(part, path)}"
         body.append(f'<canvas class="sr-viewer" data-model="{identifier}" '
                     f'aria-label="3-D view of {esc(path.name)}"></canvas>'
                     f'<script type="application/json" id="{identifier}">{model_json(model)}'

@@ -128,7 +128,7 @@ def dataset_section(part: RunPart, config) -> Section:
     body = [table_html(None, rows)]
     sheets = part.figures.get("contact_sheet", [])
     for path in sheets[:2]:
-        body.append(figure_html(png_uri(figures.image_png(path, max_side_px=1400)),
+        body.append(figure_html(figures.photo_uri(path, max_side_px=1400),
                                 f"contact sheet ({relative(part, path)})"))
     if not sheets:
         body.append(_frames_strip(part))
@@ -156,6 +156,52 @@ def _frames_strip(part: RunPart) -> str:
     return figure_html(png_uri(png), "frames of the series (no contact sheet in the folder)")
 
 
+def _demo_value(value) -> str:
+    if isinstance(value, bool) or value is None:
+        return str(value)
+    if isinstance(value, int | float):
+        return format_number(value)
+    if isinstance(value, list | tuple):
+        return " × ".join(_demo_value(v) for v in value)
+    return str(value)
+
+
+def demo_section(part: RunPart, config) -> Section:
+    """A ``semrecon demo`` folder: its stages with their wall times, settings and figures.
+
+    The stages' own pictures and tables are the parts below; this section is the overview.
+    """
+    section = Section("The demo")
+    if part.demo is None:
+        return section
+    path, summary = part.demo
+    stage_seconds = summary.get("stage_seconds") or {}
+    rows = [[stage, f"{seconds:.1f} s"] for stage, seconds in stage_seconds.items()
+            if isinstance(seconds, int | float)]
+    if isinstance(summary.get("stage_seconds_total"), int | float):
+        rows.append(["all stages", f"{summary['stage_seconds_total']:.1f} s"])
+    if isinstance(summary.get("this_call_wall_seconds"), int | float):
+        rows.append(["the last `semrecon demo` call, report included",
+                     f"{summary['this_call_wall_seconds']:.1f} s"])
+    blocks = [f'<p class="note">{esc(relative(part, path))}: each stage is a part below '
+              "(wall times of the call that ran it).</p>",
+              table_html(["stage", "wall time"], rows, css_class="metrics")]
+    settings = summary.get("settings") or {}
+    if settings:
+        blocks.append(table_html(["setting", "value"],
+                                 [[k, _demo_value(v)] for k, v in settings.items()],
+                                 css_class="metrics"))
+    for name, values in (summary.get("results") or {}).items():
+        if not isinstance(values, dict) or not values:
+            continue
+        rows = [[key, _demo_value(value)] for key, value in values.items()]
+        blocks.append(f'<p class="note">{esc(name)}: headline figures (the parts below show '
+                      "where they come from)</p>"
+                      + table_html(["quantity", "value"], rows, css_class="metrics"))
+    section.body = "".join(blocks)
+    return section
+
+
 def settings_section(part: RunPart, config) -> Section:
     section = Section("Run settings")
     if not part.settings:
@@ -173,6 +219,7 @@ def settings_section(part: RunPart, config) -> Section:
 
 
 SECTIONS_BY_KIND: dict[str, tuple[str, ...]] = {
+    "demo": ("demo",),
     "nerf": ("metrics", "renders", "curves", "animation", "depth", "viewer"),
     "epi": ("metrics", "depth", "viewer"),
     "acquisition": ("tracking",),
@@ -180,6 +227,7 @@ SECTIONS_BY_KIND: dict[str, tuple[str, ...]] = {
     "run": ("metrics",),
 }
 _BUILDERS = {
+    "demo": demo_section,
     "metrics": metrics_section,
     "dataset": dataset_section,
     "truth_depth": truth_depth_section,
@@ -191,12 +239,17 @@ _BUILDERS = {
     "settings": settings_section,
     "gallery": gallery_section,
 }
-_ORDER = ("metrics", "dataset", "tracking", "renders", "curves", "animation", "depth",
+_ORDER = ("demo", "metrics", "dataset", "tracking", "renders", "curves", "animation", "depth",
           "truth_depth", "viewer", "gallery", "settings")
 
 
-def part_sections(part: RunPart, config, counter: Callable[[], int], anchor: str
-                  ) -> list[Section]:
+def _is_linear(part: RunPart) -> bool:
+    dataset = part.any_dataset
+    return dataset is not None and dataset.kind == "linear"
+
+
+def part_sections(part: RunPart, config, counter: Callable[[], int], anchor: str,
+                  shown_models: dict[str, str] | None = None) -> list[Section]:
     """Every section of one part, in page order: present ones and noted absences.
 
     Sections the part's kinds expect are always listed (with a note when absent); others
@@ -206,10 +259,12 @@ def part_sections(part: RunPart, config, counter: Callable[[], int], anchor: str
     sections = []
     for name in _ORDER:
         if name == "viewer":
-            section = viewer_section(part, config, counter)
+            section = viewer_section(part, config, counter, shown_models)
         else:
             section = _BUILDERS[name](part, config)
         section.anchor = f"{anchor}-{name}"
+        if name == "tracking" and not section.present and _is_linear(part):
+            continue  # a linear series is stepped, not tracked: nothing is missing
         if section.present or (name in expected and section.note):
             sections.append(section)
     return sections

@@ -63,8 +63,8 @@ class PageModel:
     frame_radius: float
 
 
-def cluster_vertices(vertices: np.ndarray, faces: np.ndarray, cell: float
-                     ) -> tuple[np.ndarray, np.ndarray]:
+def cluster_vertices(vertices: np.ndarray, faces: np.ndarray, cell: float,
+                     colors: np.ndarray | None = None):
     """Vertex-clustering decimation: merge the vertices of each grid cell.
 
     Parameters
@@ -73,6 +73,8 @@ def cluster_vertices(vertices: np.ndarray, faces: np.ndarray, cell: float
     faces : ndarray, shape (M, 3), int
     cell : float
         Grid cell edge, in the vertices' units.
+    colors : ndarray, shape (N, C), optional
+        Per-vertex colours, averaged like the positions.
 
     Returns
     -------
@@ -81,6 +83,8 @@ def cluster_vertices(vertices: np.ndarray, faces: np.ndarray, cell: float
     faces : ndarray, shape (M', 3)
         Triangles whose three corners fell into different cells, each kept once, with
         their original winding.
+    colors : ndarray, shape (N', C)
+        Only when ``colors`` is given: the mean colour of each cell's vertices.
     """
     keys = np.floor((vertices - vertices.min(axis=0)) / cell).astype(np.int64)
     _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
@@ -93,23 +97,30 @@ def cluster_vertices(vertices: np.ndarray, faces: np.ndarray, cell: float
             & (remapped[:, 0] != remapped[:, 2]))
     remapped = remapped[keep]
     _, first = np.unique(np.sort(remapped, axis=1), axis=0, return_index=True)
-    return merged, remapped[np.sort(first)]
+    if colors is None:
+        return merged, remapped[np.sort(first)]
+    colors = np.asarray(colors, dtype=np.float64)
+    mean_colors = np.zeros((len(counts), colors.shape[1]))
+    np.add.at(mean_colors, inverse, colors)
+    return merged, remapped[np.sort(first)], mean_colors / counts[:, None]
 
 
-def _decimate_mesh(vertices: np.ndarray, faces: np.ndarray, max_faces: int
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Cluster with the finest grid (steps of 1.25×) that leaves at most ``max_faces``."""
+def _decimate_mesh(vertices: np.ndarray, faces: np.ndarray, max_faces: int,
+                   colors: np.ndarray | None = None):
+    """Cluster with the finest grid (steps of 1.25×) that leaves at most ``max_faces``;
+    returns (vertices, faces, colours or None)."""
     if len(faces) <= max_faces:
-        return vertices, faces
+        return vertices, faces, colors
     extent = float(np.max(np.ptp(vertices, axis=0)))
     # A surface spanning the box covers about (extent / cell)² cells and keeps about twice
     # as many triangles: start there, then walk the cell size to the finest that fits.
     cell = extent / np.sqrt(max_faces / 2.0)
     best = None
     for _ in range(24):
-        merged, reduced = cluster_vertices(vertices, faces, cell)
+        merged, reduced, *merged_colors = cluster_vertices(vertices, faces, cell, colors)
+        result = (merged, reduced, merged_colors[0] if merged_colors else None)
         if len(reduced) <= max_faces:
-            best = (merged, reduced)
+            best = result
             if len(reduced) >= 0.6 * max_faces:
                 break
             cell /= 1.25
@@ -117,7 +128,7 @@ def _decimate_mesh(vertices: np.ndarray, faces: np.ndarray, max_faces: int
             break
         else:
             cell *= 1.25
-    return best if best is not None else (merged, reduced)
+    return best if best is not None else result
 
 
 def _ply_units(path: Path) -> str | None:
@@ -218,10 +229,14 @@ def load_page_model(path: str | Path, *, max_points: int = 200_000,
         faces = faces[np.all(finite[faces], axis=1)]
     if len(faces):
         kind = "mesh"
-        if colors is None:
-            vertices, faces = _decimate_mesh(vertices, faces, max_faces)
-        elif len(faces) > max_faces:  # clustering would mix colours; show the vertices instead
-            kind, faces = "points", np.zeros((0, 3), dtype=np.int64)
+        # Vertices that no kept triangle uses (NaN corners) stay out of the clustering.
+        used = np.unique(faces)
+        if len(used) < len(vertices):
+            remap = np.full(len(vertices), -1, dtype=np.int64)
+            remap[used] = np.arange(len(used))
+            vertices, faces = vertices[used], remap[faces]
+            colors = None if colors is None else colors[used]
+        vertices, faces, colors = _decimate_mesh(vertices, faces, max_faces, colors)
     else:
         kind = "points"
     if kind == "points":
