@@ -51,6 +51,16 @@ def test_every_stage_and_the_report_are_written(demo):
     page = (root / "report.html").read_text(encoding="utf-8")
     assert "<canvas" in page and "Against the papers" in page
     assert "report:" in stdout and "held-out views: PSNR (dB)" in stdout
+    # The demo folder is a demo, each stage a part, nothing expected is missing.
+    assert f"<h2>{root.name} — semrecon demo</h2>" in page
+    assert "left out" not in page and "could not be built" not in page
+
+
+def test_the_evaluation_records_the_final_run_folder(demo):
+    root, _ = demo
+    metrics = _json(root / CANTILEVER_FIELD / "eval" / "metrics.json")
+    assert metrics["run"] == str(root / CANTILEVER_FIELD)
+    assert ".partial" not in json.dumps(metrics)
 
 
 def test_summary_records_the_settings_and_stage_times(demo):
@@ -100,7 +110,8 @@ def test_cube_figures_are_finite_and_sane(demo):
     # The disparity is the stage step in pixels of the reference plane (within the
     # cube's relief and the toy sizes' noise).
     dataset = read_dataset(root / CUBE_ACQUIRED, check_files=False)
-    expected_px = 500.0 / dataset.camera.pixel_size_nm
+    assert dataset.step_nm == pytest.approx(1000.0 * PRESETS["tiny"]["linear_step_um"])
+    expected_px = dataset.step_nm / dataset.camera.pixel_size_nm
     assert metrics["median_disparity_px"] == pytest.approx(expected_px, rel=0.15)
     # The cube check either measured its edges or said, in one sentence, why it could not.
     if "cube_check_failed" in results:
@@ -130,6 +141,15 @@ def test_second_call_keeps_finished_stages_and_redoes_a_missing_one(demo, tmp_pa
     assert resumed.ran == [CUBE_EPI]
     assert _json(root / SUMMARY_FILE)["results"] == before  # deterministic EPI
 
+    # Killed during the evaluation: the trained run is in place and is evaluated again,
+    # not trained again.
+    shutil.rmtree(root / CANTILEVER_FIELD / "eval")
+    resumed = run_demo(config, log=lambda line: None)
+    assert resumed.ran == [CANTILEVER_FIELD]
+    again = _json(root / SUMMARY_FILE)["results"]["cantilever"]
+    assert again["iterations"] == before["cantilever"]["iterations"]
+    assert again["train_seconds"] == before["cantilever"]["train_seconds"]
+
 
 def test_other_settings_and_foreign_folders_are_refused(demo, tmp_path):
     source, _ = demo
@@ -149,6 +169,7 @@ def test_other_settings_and_foreign_folders_are_refused(demo, tmp_path):
     ({"rotation_views": 36, "rotation_train_views": 6}, "rotation_views must be at least 57"),
     ({"rotation_views": 6, "rotation_train_views": 6}, "rotation_train_views must lie"),
     ({"linear_count": 2}, "linear_count must be at least 3"),
+    ({"linear_step_um": 0.0}, "linear_step_um must be a positive number"),
     ({"train_minutes": -1.0}, "train_minutes must be positive"),
 ])
 def test_config_errors_are_one_sentence(options, message):

@@ -23,29 +23,37 @@ __all__ = ["PRESETS", "DemoConfig"]
 #: Preset values of the fields that default to ``None``. ``full`` and ``quick`` were sized by
 #: runs under the CPU lock on the 2-core machine (their wall times: README and
 #: docs/walkthrough.md). The rotation step stays below 6.36° (see
-#: :func:`_largest_rotation_step_deg`). ``full`` images the cube at Ding's 397 nm/px on half
-#: his 640×480 frame; ``quick`` sees his 254 × 190 µm field at a quarter of the resolution.
+#: :func:`_largest_rotation_step_deg`).
+#:
+#: The micro-cube: depth from a linear path is weak at low magnification — a 47 µm step at
+#: 26.2 mm from the scan pivot changes the trace displacement over the whole path by
+#: D·ΔZ/Z = 0.18 % of D (physics.md §4), so only a long path in pixels (D = count · step /
+#: pixel) with many views measures it. ``full`` is Ding's own series (130 views, 0.5 µm,
+#: 640×480 at 397 nm/px: D = 164 px); a frame there costs about as much as a 320×240 one,
+#: since the cube's edges, holes and shadow dominate the render. ``quick`` sees Ding's
+#: 254 × 190 µm field at half his resolution (794 nm/px) and steps 1 µm, which keeps his
+#: 1.26 px of disparity per view (the EPI lines have his slope) over fewer views.
 PRESETS: dict[str, dict[str, Any]] = {
     "full": {
         "rotation_views": 72, "rotation_span_deg": 360.0, "rotation_train_views": 36,
         "rotation_size": (320, 240), "rotation_frames": 20, "calibrate": True,
         "train_minutes": 2.5, "train_iters": None, "eval_views": 8, "orbit_views": 12,
-        "linear_count": 100, "linear_size": (320, 240), "linear_pixel_size_nm": 397.0,
-        "linear_frames": 20,
+        "linear_count": 130, "linear_size": (640, 480), "linear_pixel_size_nm": 397.0,
+        "linear_step_um": 0.5, "linear_frames": 20,
     },
     "quick": {
         "rotation_views": 64, "rotation_span_deg": 360.0, "rotation_train_views": 32,
         "rotation_size": (160, 120), "rotation_frames": 8, "calibrate": False,
         "train_minutes": 0.4, "train_iters": None, "eval_views": 4, "orbit_views": 6,
-        "linear_count": 48, "linear_size": (160, 120), "linear_pixel_size_nm": 1588.0,
-        "linear_frames": 8,
+        "linear_count": 56, "linear_size": (320, 240), "linear_pixel_size_nm": 794.0,
+        "linear_step_um": 1.0, "linear_frames": 20,
     },
     "tiny": {
         "rotation_views": 6, "rotation_span_deg": 30.0, "rotation_train_views": 3,
         "rotation_size": (96, 72), "rotation_frames": 2, "calibrate": False,
         "train_minutes": None, "train_iters": 15, "eval_views": 1, "orbit_views": 2,
         "linear_count": 9, "linear_size": (96, 72), "linear_pixel_size_nm": 1588.0,
-        "linear_frames": 2,
+        "linear_step_um": 2.0, "linear_frames": 2,
     },
 }
 
@@ -112,7 +120,9 @@ class DemoConfig:
         None, "novel views rendered round the orbit (turntable)")
     # ---- the micro-cube: linear path → EPI depth (Ding et al.)
     linear_count: int | None = option(
-        None, "images along the 0.5 µm-step linear path of the micro-cube (Ding: 130)")
+        None, "images along the linear path of the micro-cube (Ding: 130)")
+    linear_step_um: float | None = option(
+        None, "stage step between the linear-series images (µm; Ding: 0.5)")
     linear_size: tuple[int, int] | None = option(
         None, "linear-series image size WIDTHxHEIGHT (px; Ding: 640x480)", parse=parse_size,
         metavar="WxH")
@@ -138,9 +148,11 @@ class DemoConfig:
             if value is not None and (isinstance(value, bool) or not isinstance(value, int)
                                       or value < 1):
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}.")
-        if self.linear_pixel_size_nm is not None and not self.linear_pixel_size_nm > 0:
-            raise ConfigError(f"linear_pixel_size_nm must be positive, got "
-                              f"{self.linear_pixel_size_nm!r}.")
+        for name in ("linear_pixel_size_nm", "linear_step_um"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not math.isfinite(value)
+                                      or not value > 0):
+                raise ConfigError(f"{name} must be a positive number, got {value!r}.")
         if self.train_minutes is not None and not self.train_minutes > 0:
             raise ConfigError(f"train_minutes must be positive, got {self.train_minutes!r}.")
         resolved = self._values()

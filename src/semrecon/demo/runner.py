@@ -29,6 +29,10 @@ from semrecon.demo.summary import collect_results, format_duration
 __all__ = ["SUMMARY_FILE", "DemoResult", "run_demo"]
 
 SUMMARY_FILE = "demo_summary.json"
+#: Most triangles / points of each 3-D model on the demo's page (``semrecon report``'s
+#: defaults are 200 000, for a single run looked at closely).
+REPORT_MAX_FACES = 40_000
+REPORT_MAX_POINTS = 30_000
 FORMAT = "semrecon-demo"
 
 
@@ -164,7 +168,9 @@ def run_demo(config: DemoConfig | None = None, *,
 
     build_report(root, config=ReportConfig(
         title=f"semrecon demo ({config.preset}): the cantilever by 360° radiance field, "
-              "the micro-cube by EPI depth"))
+              "the micro-cube by EPI depth",
+        # Lean page (a few MB): each 3-D model thinned to what a screen shows.
+        max_faces=REPORT_MAX_FACES, max_points=REPORT_MAX_POINTS))
     log(f"      done in {format_duration(time.perf_counter() - moment)}")
     result.seconds = time.perf_counter() - started
     # After the page is built, so the page and this file differ only by this line.

@@ -112,18 +112,24 @@ def _train_and_evaluate(config: DemoConfig, root: Path) -> None:
     from semrecon.nerf import EvalConfig, TrainConfig, evaluate_run, train_run
 
     final = root / CANTILEVER_FIELD
-    partial = partial_folder(final)
-    resume = (partial / "checkpoint.pt").is_file()
-    if partial.exists() and not resume:
-        shutil.rmtree(partial)  # killed before its first checkpoint: nothing to keep
-    train = TrainConfig(model="grid", minutes=config.train_minutes, iters=config.train_iters,
-                        seed=config.seed)
-    if not (resume and _run_status(partial) == "done"):
-        train_run(root / CANTILEVER_PREPROCESSED, partial, train, resume=resume)
-    evaluate_run(partial, EvalConfig(max_views=config.eval_views,
-                                     pictures=min(4, config.eval_views),
-                                     orbit=config.orbit_views))
-    os.replace(partial, final)
+    # Trained runs are renamed into place before the evaluation, so that what the evaluation
+    # records (its metrics name the run's folder) is the final path; a demo killed during
+    # the evaluation finds the trained run in place and evaluates it again.
+    if _run_status(final) != "done":
+        partial = partial_folder(final)
+        resume = (partial / "checkpoint.pt").is_file()
+        if partial.exists() and not resume:
+            shutil.rmtree(partial)  # killed before its first checkpoint: nothing to keep
+        train = TrainConfig(model="grid", minutes=config.train_minutes,
+                            iters=config.train_iters, seed=config.seed)
+        if not (resume and _run_status(partial) == "done"):
+            train_run(root / CANTILEVER_PREPROCESSED, partial, train, resume=resume)
+        if final.exists():
+            shutil.rmtree(final)  # not a finished run (no run.json saying done)
+        os.replace(partial, final)
+    evaluate_run(final, EvalConfig(max_views=config.eval_views,
+                                   pictures=min(4, config.eval_views),
+                                   orbit=config.orbit_views))
 
 
 def _run_status(run: Path) -> str | None:
@@ -152,12 +158,14 @@ def _acquire_cube(config: DemoConfig, root: Path) -> None:
 
     acquire(AcquireConfig(out=root / CUBE_ACQUIRED, series="linear", count=config.linear_count,
                           size=config.linear_size, pixel_size_nm=config.linear_pixel_size_nm,
-                          frames=config.linear_frames, seed=config.seed))
+                          step_um=config.linear_step_um, frames=config.linear_frames,
+                          seed=config.seed))
 
 
 def _describe_cube(config: DemoConfig) -> str:
     return (f"the nanorobot steps Ding's multihole micro-cube along a line, "
-            f"{config.linear_count} images 0.5 µm apart ({_size(config.linear_size)} at "
+            f"{config.linear_count} images {config.linear_step_um:g} µm apart "
+            f"({_size(config.linear_size)} at "
             f"{config.linear_pixel_size_nm:g} nm/px, {config.linear_frames} frames averaged)")
 
 
