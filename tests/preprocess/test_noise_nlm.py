@@ -3,6 +3,7 @@ and NLM-SAP (per-shape NLM, its SURE, the risk-weighted blend) against analytic 
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from semrecon.core.errors import ConfigError
 from semrecon.preprocess.nlm_sap import DEFAULT_SHAPES, denoise_nlm_sap, nlm_sure
@@ -67,20 +68,23 @@ def test_unclip_recovers_the_mean_behind_a_saturated_average():
         assert recovered == pytest.approx(min(truth, 1.0), abs=3e-3)
 
 
-def test_nlm_sure_divergence_matches_finite_differences():
+@pytest.mark.parametrize("half_pixel", [False, True])
+def test_nlm_sure_divergence_matches_finite_differences(half_pixel):
     rng = np.random.default_rng(4)
     values = rng.normal(0.0, 1.0, (14, 14)) + np.where(np.arange(14) < 7, 0.0, 4.0)
-    estimates, risks = nlm_sure(values, search_radius=3)
-    row, col, step = 7, 6, 1e-2
-    for s in range(len(DEFAULT_SHAPES)):
-        divergence = (risks[s, row, col] - (values[row, col] - estimates[s, row, col]) ** 2
-                      + 1.0) / 2.0
+    estimates, risks = nlm_sure(values, search_radius=3, half_pixel=half_pixel)
+    for row, col in ((7, 6), (6, 7)):
+        step = 1e-2
         plus, minus = values.copy(), values.copy()
         plus[row, col] += step
         minus[row, col] -= step
-        numeric = (nlm_sure(plus, search_radius=3)[0][s, row, col]
-                   - nlm_sure(minus, search_radius=3)[0][s, row, col]) / (2 * step)
-        assert divergence == pytest.approx(numeric, abs=2e-3)
+        numeric = (nlm_sure(plus, search_radius=3, half_pixel=half_pixel)[0][:, row, col]
+                   - nlm_sure(minus, search_radius=3, half_pixel=half_pixel)[0][:, row, col]
+                   ) / (2 * step)
+        for s in range(len(DEFAULT_SHAPES)):
+            divergence = (risks[s, row, col] - (values[row, col] - estimates[s, row, col]) ** 2
+                          + 1.0) / 2.0
+            assert divergence == pytest.approx(numeric[s], abs=2e-3)
 
 
 def test_sure_predicts_the_true_error_and_half_patches_win_at_a_tip():
@@ -116,3 +120,20 @@ def test_sure_chooses_the_strength_locally_with_several_h():
                           denoise_nlm_sap(noisy[:32, :32], h=1.0))
     with pytest.raises(ConfigError, match="h"):
         denoise_nlm_sap(noisy, h=(1.0, -1.0))
+
+
+def test_half_pixel_candidates_find_more_twins_along_a_blurred_edge():
+    # A bright wedge with sub-pixel (area-sampled, blurred) diagonal edges, 12 σ of
+    # contrast: the candidates sampled half a pixel off add twins whose edge lies where
+    # the pixel's does. Measured: blended MSE 0.0234 against 0.0277 (seed 6).
+    fine_rows, fine_cols = np.mgrid[0:96 * 8, 0:128 * 8] / 8.0
+    wedge = 12.0 * ((fine_cols > 30) & (np.abs(fine_rows - 48) < 0.4 * (fine_cols - 30)))
+    clean = ndimage.gaussian_filter(wedge.reshape(96, 8, 128, 8).mean(axis=(1, 3)), 0.6)
+    noisy = clean + np.random.default_rng(6).normal(0.0, 1.0, clean.shape)
+    estimates, risks = nlm_sure(noisy, half_pixel=True)
+    for s in range(len(DEFAULT_SHAPES)):   # SURE stays unbiased with the new candidates
+        assert np.mean(risks[s]) == pytest.approx(np.mean((estimates[s] - clean) ** 2),
+                                                  abs=0.04)
+    whole = np.mean((denoise_nlm_sap(noisy) - clean) ** 2)
+    half = np.mean((denoise_nlm_sap(noisy, half_pixel=True) - clean) ** 2)
+    assert half < 0.92 * whole

@@ -102,16 +102,10 @@ def test_nlm_raises_psnr_against_the_noise_free_twin(series):
     assert hsure.mean() >= gains.mean() + 0.1
 
 
-@pytest.mark.xfail(reason="issue 5 target NOT met on these 128 px tip crops: NLM-SAP gains "
-                          "5.34 dB on average (4.0-7.8 dB per view), 5.56 dB with SURE also "
-                          "choosing h ('nlm_hsure'), 5.55 dB with a 21x21 search; SURE's "
-                          "per-pixel choice is the limit (choosing the shape and h by the "
-                          "true error would give 6.75 dB), not the estimates; pilot-guided "
-                          "two-stage NLM, twicing, more patch shapes and non-local risk "
-                          "averaging all measured worse. Strict, like the tracking target",
-                   strict=True)
 def test_nlm_meets_the_issue_target(series):
-    views, denoised, _ = series
-    gains = [_psnr(d, v.clean) - _psnr(v.image, v.clean)
-             for d, v in zip(denoised, views, strict=True)]
+    # Issue 5's target, met by NLM-SAP with half-pixel candidates ('nlm_subpixel'; the
+    # default 'nlm' gains 5.34 dB here). Measured: 6.02 dB mean, 4.7-9.1 dB per view.
+    views, _, _ = series
+    gains = [_psnr(denoise_nlm(v.image, method="nlm_subpixel"), v.clean)
+             - _psnr(v.image, v.clean) for v in views]
     assert np.mean(gains) >= 6.0

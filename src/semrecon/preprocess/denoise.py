@@ -18,6 +18,10 @@ specimen almost untouched. The default (``"nlm"``) therefore
    bias that averaging leaves next to saturated (clipped) pixels.
 
 Other methods, kept for comparison (``benchmarks/bench_preprocess.py`` prints them all):
+``"nlm_subpixel"`` — the default with half-pixel candidates as well (the search window
+sampled at half-pixel steps by cubic interpolation; :mod:`~semrecon.preprocess.nlm_sap`):
+more twins along oblique specimen edges, ≈ 0.7 dB more than ``"nlm"`` on the simulated tip
+crops (6.0 dB, issue 5's target) at about four times the time;
 ``"nlm_hsure"`` — the default with two filtering strengths, h = 1 and 2 σ, every shape run
 with both and SURE choosing among all twelve estimates per pixel (small h keeps texture,
 large h flattens faces): ≈ 0.2 dB more than ``"nlm"`` on the simulated tip crops at twice
@@ -50,10 +54,11 @@ __all__ = [
     "estimate_noise_sigma",
 ]
 
-DENOISE_METHODS = ("nlm", "nlm_hsure", "nlm_vst", "nlm_plain", "nlm_opencv", "none")
+DENOISE_METHODS = ("nlm", "nlm_subpixel", "nlm_hsure", "nlm_vst", "nlm_plain", "nlm_opencv", "none")
 _NLM_METHODS = DENOISE_METHODS[:-1]
 #: Default h (in units of the noise σ) per method.
-_STRENGTH = {"nlm": 1.0, "nlm_hsure": 1.0, "nlm_vst": 0.8, "nlm_plain": 0.8, "nlm_opencv": 1.0}
+_STRENGTH = {"nlm": 1.0, "nlm_subpixel": 1.0, "nlm_hsure": 1.0, "nlm_vst": 0.8,
+             "nlm_plain": 0.8, "nlm_opencv": 1.0}
 #: The strengths (× h) that ``"nlm_hsure"`` lets SURE choose between.
 _HSURE_STRENGTHS = (1.0, 2.0)
 
@@ -79,10 +84,12 @@ def _clip_levels(image: np.ndarray) -> tuple[float | None, float | None]:
 def _nlm_core(values: np.ndarray, method: str, noise: float, strength: float,
               clipped: np.ndarray | None = None) -> np.ndarray:
     """Step 3 on an image with white noise of σ = ``noise`` (none where ``clipped``)."""
-    if method in ("nlm", "nlm_hsure"):
+    if method in ("nlm", "nlm_subpixel", "nlm_hsure"):
         share = None if clipped is None else np.where(clipped, 0.0, 1.0)
-        h = strength if method == "nlm" else tuple(strength * k for k in _HSURE_STRENGTHS)
-        return denoise_nlm_sap(values, h=h, sigma=noise, noise_share=share).astype(np.float64)
+        h = (tuple(strength * k for k in _HSURE_STRENGTHS) if method == "nlm_hsure"
+             else strength)
+        return denoise_nlm_sap(values, h=h, sigma=noise, noise_share=share,
+                               half_pixel=method == "nlm_subpixel").astype(np.float64)
     if method == "nlm_opencv":
         low, high = float(values.min()), float(values.max())
         scale = 255.0 / max(high - low, 1e-12)
@@ -97,7 +104,8 @@ def _nlm_core(values: np.ndarray, method: str, noise: float, strength: float,
 def denoise_nlm(
     image,
     *,
-    method: Literal["nlm", "nlm_hsure", "nlm_vst", "nlm_plain", "nlm_opencv"] = "nlm",
+    method: Literal["nlm", "nlm_subpixel", "nlm_hsure", "nlm_vst", "nlm_plain",
+                    "nlm_opencv"] = "nlm",
     sigma: float | None = None,
     model: NoiseModel | None = None,
     strength: float | None = None,
@@ -108,7 +116,7 @@ def denoise_nlm(
     Parameters
     ----------
     image : array_like, shape (H, W)
-    method : {"nlm", "nlm_hsure", "nlm_vst", "nlm_plain", "nlm_opencv"}
+    method : {"nlm", "nlm_subpixel", "nlm_hsure", "nlm_vst", "nlm_plain", "nlm_opencv"}
         See the module notes. All but ``"nlm_plain"`` fall back to a single σ where no
         signal-dependent model can be fitted.
     sigma : float, optional
@@ -152,8 +160,8 @@ def denoise_nlm(
     return np.clip(out, 0.0, 1.0).astype(np.float32)
 
 
-def denoise_image(image, *, method: Literal["nlm", "nlm_hsure", "nlm_vst", "nlm_plain",
-                                            "nlm_opencv", "none"] = "nlm",
+def denoise_image(image, *, method: Literal["nlm", "nlm_subpixel", "nlm_hsure", "nlm_vst",
+                                            "nlm_plain", "nlm_opencv", "none"] = "nlm",
                   frame: int | None = None) -> np.ndarray:
     """Dispatch on ``method``; ``"none"`` returns the image unchanged (as float32)."""
     if method not in DENOISE_METHODS:

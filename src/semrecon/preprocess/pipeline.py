@@ -50,9 +50,11 @@ _TRUTH_FIELDS = ("truth_depth", "truth_mask", "truth_normals", "truth_image")
 class PreprocessConfig:
     """Options of :func:`preprocess_dataset` (``semrecon preprocess``, ``semrecon register``)."""
 
-    denoise: Literal["nlm", "nlm_hsure", "nlm_vst", "nlm_plain", "nlm_opencv", "none"] = option(
+    denoise: Literal["nlm", "nlm_subpixel", "nlm_hsure", "nlm_vst", "nlm_plain", "nlm_opencv",
+                     "none"] = option(
         "nlm", "denoising: shape-adaptive NLM on variance-stabilised grey levels (NLM-SAP), "
-        "the same with SURE also choosing h (1 or 2 σ; twice the time), the same with "
+        "the same with half-pixel candidates (4x the time), the same with SURE also "
+        "choosing h (1 or 2 σ; twice the time), the same with "
         "scikit-image's square-patch NLM (about 10x faster), plain NLM with one σ (the "
         "paper's), the OpenCV variant, or none")
     segment: Literal["canny", "threshold", "none"] = option(
