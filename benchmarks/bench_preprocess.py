@@ -11,8 +11,9 @@ by the robot's in-situ error (N(0, 0.8 px) per axis, clipped to the paper's ±2 
   anchor of the first view, for the refinements ``corner``, ``affine``, ``translation``,
   on the denoised frames (as in the paper);
 * PSNR gain (dB) of each NLM method against the noise-free twin (``RenderedView.clean``):
-  NLM-SAP (default), NLM-SAP with SURE also choosing h (``nlm_hsure``), square-patch NLM
-  after the same stabilisation, the paper's plain NLM with one σ, OpenCV's NLM;
+  NLM-SAP (default), NLM-SAP with half-pixel candidates (``nlm_subpixel``, the issue's
+  6 dB), NLM-SAP with SURE also choosing h (``nlm_hsure``), square-patch NLM after the same
+  stabilisation, the paper's plain NLM with one σ (``nlm_plain``), OpenCV's NLM;
 * NLM time per 640×480 frame (a 640×480 view of the same cantilever).
 
 ``--cases`` picks any of segmentation, tracking, psnr, speed (default all). The issue's
