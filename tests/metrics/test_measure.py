@@ -61,6 +61,28 @@ def test_robust_plane_ignores_a_minority_on_one_side():
         fit_plane(np.zeros((2, 3)))
 
 
+def test_plane_along_the_line_of_sight_survives_depth_noise_beyond_the_spread():
+    # A depth map's plane: z = 5 + 0.1 x, lateral spread ±1 (σ 0.58), depth noise σ 2.
+    rng = np.random.default_rng(1)
+    xy = rng.uniform(-1.0, 1.0, (20_000, 2))
+    z = 5.0 + 0.1 * xy[:, 0] + rng.normal(0.0, 2.0, len(xy))
+    points = np.column_stack([xy, z])
+    true_normal = np.array([-0.1, 0.0, 1.0]) / np.linalg.norm([-0.1, 0.0, 1.0])
+    tilt = np.degrees(np.arccos(abs(fit_plane(points).normal @ true_normal)))
+    assert tilt > 45  # total least squares turns the noise into the plane
+    plane = fit_plane(points, along=(0.0, 0.0, 1.0))
+    # Least squares along z: slope error σ/(spread·√N) ≈ 0.025 (3σ bound below).
+    slope = -plane.normal[0] / plane.normal[2]
+    assert slope == pytest.approx(0.1, abs=0.075)
+    assert abs(plane.normal[1] / plane.normal[2]) < 0.075
+    assert plane.offset / plane.normal[2] == pytest.approx(5.0, abs=0.1)
+    # Noise-free, any direction of the errors gives the exact plane.
+    exact = np.column_stack([xy, 5.0 + 0.1 * xy[:, 0]])
+    for along in ((0.0, 0.0, 1.0), (0.3, -0.2, 1.0)):
+        fitted = fit_plane(exact, along=along)
+        assert abs(fitted.normal @ true_normal) == pytest.approx(1.0, abs=1e-9)
+
+
 def test_pixel_and_plane_picks_and_pairs():
     depth, _, camera, _ = _cube_scene(noise_nm=500.0)
     labels = surface_segments(depth, max_jump_nm=3000.0)

@@ -72,20 +72,31 @@ class PlaneFit:
 
 
 def fit_plane(points, *, iterations: int = 10, threshold: float = 2.5,
-              initial_normal=(0.0, 0.0, 1.0)) -> PlaneFit:
-    """Robust total-least-squares plane of points (N, 3).
+              initial_normal=(0.0, 0.0, 1.0), along=None) -> PlaneFit:
+    """Robust plane of points (N, 3): total least squares, or least squares along ``along``.
 
     It starts from the plane with normal ``initial_normal`` through the median point (so
     that a minority of outliers on one side — holes in a face — cannot tilt the start),
     then alternates rejecting points beyond ``threshold`` robust standard deviations
-    (1.4826 × MAD of the residuals) and refitting the rest by total least squares.
+    (1.4826 × MAD of the residuals) and refitting the rest.
+
+    ``along`` (a direction) says that the points' errors lie along it — a depth map's, along
+    the line of sight: the plane is then the least-squares fit of that coordinate over the
+    other two, the maximum-likelihood plane for such errors. Total least squares (the
+    default, for errors in every direction) takes the direction of least spread as the
+    normal, which turns into the plane when the depth noise exceeds the points' lateral
+    spread (a 320×240 depth map with tens of µm of noise over a field of ~100 µm).
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     points = points[np.all(np.isfinite(points), axis=1)]
     if len(points) < 3:
         raise ConfigError(f"a plane needs at least 3 points, got {len(points)}.")
-    normal = np.asarray(initial_normal, dtype=np.float64)
+    normal = np.asarray(initial_normal if along is None else along, dtype=np.float64)
     normal = normal / np.linalg.norm(normal)
+    if along is not None:
+        # Coordinates (p, q, w) with w along the errors: fit w = a p + b q + c.
+        basis = np.linalg.svd(normal[None])[2]  # rows: normal, then two perpendiculars
+        frame = np.stack([basis[1], basis[2], normal])
     offset = float(np.median(points @ normal))
     keep = np.ones(len(points), dtype=bool)
     for _ in range(iterations):
@@ -97,8 +108,14 @@ def fit_plane(points, *, iterations: int = 10, threshold: float = 2.5,
         keep = updated
         chosen = points[keep]
         centre = chosen.mean(axis=0)
-        _, _, vt = np.linalg.svd(chosen - centre, full_matrices=False)
-        fitted = vt[-1] / np.linalg.norm(vt[-1])
+        if along is None:
+            _, _, vt = np.linalg.svd(chosen - centre, full_matrices=False)
+            fitted = vt[-1] / np.linalg.norm(vt[-1])
+        else:
+            local = (chosen - centre) @ frame.T
+            (a, b), *_ = np.linalg.lstsq(local[:, :2], local[:, 2], rcond=None)
+            fitted = frame.T @ np.array([-a, -b, 1.0])
+            fitted /= np.linalg.norm(fitted)
         normal = fitted if fitted @ normal >= 0 else -fitted
         previous, offset = offset, float(normal @ centre)
         if abs(offset - previous) < 1e-6 * max(abs(offset), 1.0):
@@ -662,7 +679,10 @@ def measure_cube(
         if inner.sum() < 10:
             raise ConfigError("no plain part of the top face is left to fit a plane to.")
     cloud = points_from_depth(depth, camera)
-    ground_plane = fit_plane(cloud[outer_ring])
+    # A depth map's errors lie along the line of sight (the camera's z; the rays are within
+    # a fraction of a degree of it at SEM magnifications).
+    line_of_sight = np.array([0.0, 0.0, 1.0])
+    ground_plane = fit_plane(cloud[outer_ring], along=line_of_sight)
     vertical = np.array([0.0, 0.0, 1.0])
     if pose is not None:
         vertical = pose.rotation.T @ np.array([0.0, 0.0, 1.0])  # {W} z in the camera frame
@@ -672,7 +692,7 @@ def measure_cube(
                           f"(more than {max_ground_tilt_deg:g}°): the depth map is too noisy "
                           "or incomplete to measure the cube on.")
     top_plane = (fit_parallel_plane(cloud[inner], ground_plane.normal) if parallel_faces
-                 else fit_plane(cloud[inner]))
+                 else fit_plane(cloud[inner], along=line_of_sight))
     vertices = {}
     window = 2
     for name in "ABCD":
