@@ -149,3 +149,24 @@ def test_readers_accept_the_common_table_shapes(tmp_path):
     assert set(load_table(tmp_path / "c.csv")) == {"step", "loss"}
     assert flatten_metrics({"a": 1, "b": {"c": 2.5, "d": True, "e": [1, 2]}}) == {
         "a": 1.0, "b.c": 2.5}
+
+
+def test_tracking_errors_in_pixels_are_also_given_in_micrometres(tmp_path):
+    from semrecon.report.discover import RunPart
+    from semrecon.report.papers import PAPER_FIGURES, find_metric
+
+    table = {"angle_deg": np.array([0.0, 5.0, 10.0]),
+             "coarse_error_px": np.array([1.0, 2.0, 3.0])}
+    part = RunPart(root=tmp_path, label=".", settings=[(tmp_path / "run.json",
+                                                        {"pixel_size_nm": 200.0})],
+                   tracking=[("dataset.json (frames' extra)", table)])
+    metrics = part.flat_metrics
+    assert metrics["dataset.mean_coarse_error_px"] == pytest.approx(2.0)
+    assert metrics["dataset.mean_coarse_error_um"] == pytest.approx(0.4)
+    assert metrics["dataset.max_coarse_error_um"] == pytest.approx(0.6)
+    tracking = next(f for f in PAPER_FIGURES if "tracking" in f.quantity)
+    assert find_metric(metrics, tracking.keys) == ("dataset.mean_coarse_error_um",
+                                                   pytest.approx(0.4))
+    # Without a pixel size there is no µm figure to invent.
+    bare = RunPart(root=tmp_path, label=".", tracking=[("t.csv", table)])
+    assert "t.mean_coarse_error_um" not in bare.flat_metrics

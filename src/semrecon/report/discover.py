@@ -135,19 +135,29 @@ class RunPart:
         maximum of each tracking log's error columns as ``SOURCE.mean_COLUMN`` and
         ``SOURCE.max_COLUMN`` (so ``tracking.csv``'s ``error_um`` gives
         ``tracking.mean_error_um``; a nested ``tracking.error_um`` column gives
-        ``SOURCE.mean_error_um``)."""
+        ``SOURCE.mean_error_um``). Errors in pixels (``*_px``) are also given in µm on the
+        specimen (``*_um``) where the pixel size is known."""
         merged: dict[str, float] = {}
         for _, values in self.metrics:
             for key, value in values.items():
                 merged.setdefault(key, value)
+        um_per_px = None
         for source, table in self.tracking:
             prefix = Path(source.split(" ")[0]).stem
             for column in columns_containing(table, "error"):
                 values = table[column][np.isfinite(table[column])]
                 name = column.rsplit(".", 1)[-1]  # "tracking.error_um" → "error_um"
-                if values.size:
-                    merged.setdefault(f"{prefix}.mean_{name}", float(values.mean()))
-                    merged.setdefault(f"{prefix}.max_{name}", float(values.max()))
+                if not values.size:
+                    continue
+                scales = [(name, 1.0)]
+                if name.endswith("_px"):  # the same error on the specimen, where known
+                    if um_per_px is None:
+                        um_per_px = (self.pixel_size_nm or 0.0) / 1000.0
+                    if um_per_px:
+                        scales.append((name[:-3] + "_um", um_per_px))
+                for label, scale in scales:
+                    merged.setdefault(f"{prefix}.mean_{label}", float(values.mean()) * scale)
+                    merged.setdefault(f"{prefix}.max_{label}", float(values.max()) * scale)
         return merged
 
     @property

@@ -67,7 +67,10 @@ PAPER_FIGURES: tuple[PaperFigure, ...] = (
                 ("mse",), ("nanotube",), False),
     PaperFigure(_NANONERF, "in-situ rotation, 400 µm misalignment",
                 "mean tracking error (µm)", 1.73, "1.73",
-                ("mean_error_um", "mean_tracking_error_um", "tracking_error_mean_um"),
+                # The anchor's error after each turn, before fine positioning (Fig. 7a): an
+                # acquisition's coarse error, else any mean tracking error in µm.
+                ("mean_coarse_error_um", "mean_error_um", "mean_tracking_error_um",
+                 "tracking_error_mean_um"),
                 (), False),
     PaperFigure(_DING, "SU-8 micro-cube, 47.0 µm edge", "mean side length (µm)", 43.82, "43.82",
                 ("mean_side_um", "mean_edge_um", "mean_length_um", "edge_mean_um",
