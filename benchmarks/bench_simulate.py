@@ -27,7 +27,10 @@ Targets (issue 3, on the 2-core machine): ≤ 1 s per 640×480 frame, the 360-fr
 
     flock /tmp/semrecon-cpu.lock python benchmarks/bench_simulate.py --json bench.json
 
-``--frames-only`` skips the series and the noise (the per-frame figures alone).
+``--frames-only`` skips the series and the noise (the per-frame figures alone);
+``--figure PNG`` also writes one simulated 640×480 frame of each pipeline specimen (and of
+the surface particles) beside crops of the real pollen SE2 images at the same display scale,
+for looking at them side by side.
 """
 
 from __future__ import annotations
@@ -146,6 +149,37 @@ def noise_of_simulation(settings: SemSettings) -> dict:
             "dwell_us_equivalent": settings.frames / (7.0 * 640 * 480) * 1e6}
 
 
+def comparison_figure(path: Path) -> None:
+    """Simulated frames (noisy, default settings) beside real pollen crops, one PNG."""
+    import imageio.v3 as iio
+
+    panels, labels = [], []
+    if POLLEN.is_dir():
+        from semrecon.sem.readers import read_sem_image
+
+        real = read_sem_image(POLLEN / "pot_03.tif").image
+        # 640 × 480 crops: the grain's rim over the substrate, and bare substrate with debris
+        for row, col, what in ((600, 600, "grain rim"), (60, 500, "substrate, debris")):
+            panels.append(np.asarray(real[row:row + 480, col:col + 640], dtype=np.float32))
+            labels.append(f"real pollen pot_03 ({what}), 55.8 nm/px")
+    views = {name: (specimen, camera, poses) for name, specimen, camera, poses, _ in
+             pipeline_views()}
+    views["particles_linear_640x480"] = ("particles", *views["pillars_linear_640x480"][1:])
+    for specimen_name, camera, poses in views.values():
+        pose = poses(camera, 5)[1]
+        view = render_view(get_specimen(specimen_name), camera, pose, rng=0)
+        panels.append(view.image)
+        labels.append(f"simulated {specimen_name}, {camera.pixel_size_nm:.0f} nm/px")
+    columns = 2
+    rows = -(-len(panels) // columns)
+    sheet = np.ones((rows * 490, columns * 650), dtype=np.float32)
+    for index, panel in enumerate(panels):
+        r, c = divmod(index, columns)
+        sheet[r * 490:r * 490 + 480, c * 650:c * 650 + 640] = np.clip(panel, 0, 1)
+    iio.imwrite(path, (sheet * 255).round().astype(np.uint8))
+    print(f"  figure: {path} (row-major: {'; '.join(labels)})")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
@@ -157,6 +191,8 @@ def main(argv=None) -> int:
                         help="fewer frames per timing (a smoke test, not the figures)")
     parser.add_argument("--frames-only", action="store_true",
                         help="only the per-frame timings (no series, no noise)")
+    parser.add_argument("--figure", type=Path,
+                        help="also write simulated frames beside real pollen crops (PNG)")
     args = parser.parse_args(argv)
     os.environ.setdefault("SEMRECON_PROGRESS", "0")
     settings = SemSettings()
@@ -185,6 +221,8 @@ def main(argv=None) -> int:
         print(f"  {name:34s} median {figures['median']:.3f} s/frame "
               f"(min {figures['min']:.3f}, max {figures['max']:.3f}, {figures['frames']} frames)"
               f"  [{figures['view']}]", flush=True)
+    if args.figure:
+        comparison_figure(args.figure)
     if args.frames_only:
         print("  target: ≤ 1 s per 640×480 frame")
         if args.json:

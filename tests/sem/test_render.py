@@ -1,5 +1,7 @@
 """Sphere tracing and projection: analytic silhouettes, depth slopes, exact rays (physics.md §4)."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -241,11 +243,14 @@ def test_tight_part_boxes_end_shadow_rays_sooner_and_change_nothing():
     assert sum(counted) < 0.5 * union_calls
 
 
-def test_threads_change_nothing():
+@pytest.mark.parametrize("fork", ["1", "0"])
+def test_bands_change_nothing(fork, monkeypatch):
+    """Interleaved bands, in forked children or in threads, give the one-pass image."""
     from semrecon.sem.specimens import get_specimen
     from semrecon.sem.threads import set_render_threads
 
-    camera = AffineCamera(PAPER_JACOBIAN_PX_PER_NM, 96, 80)
+    monkeypatch.setenv("SEMRECON_RENDER_FORK", fork)
+    camera = AffineCamera(PAPER_JACOBIAN_PX_PER_NM, 96, 84)  # 84 rows: a partial tile row
     pose = rotation_series_pose(30.0, PAPER_ROTATION_AXIS, default_t0_nm(camera))
     cantilever = get_specimen("cantilever")
     views = []
@@ -259,6 +264,35 @@ def test_threads_change_nothing():
     assert one.mask.any()
     for name in ("image", "clean", "depth_nm", "mask", "normals"):
         assert np.array_equal(getattr(one, name), getattr(three, name), equal_nan=True)
+
+
+def test_forked_bands_return_results_in_order_and_raise_errors():
+    from semrecon.sem.threads import map_in_forks
+
+    parent = os.getpid()
+    results = map_in_forks(lambda item: (item * item, os.getpid() != parent), [1, 2, 3])
+    assert [value for value, _ in results] == [1, 4, 9]
+    assert [forked for _, forked in results] == [False, True, True]
+
+    def fail_in_child(item):
+        if os.getpid() != parent:
+            raise ConfigError(f"band {item} failed")
+        return item
+
+    with pytest.raises(ConfigError, match="band 1 failed"):
+        map_in_forks(fail_in_child, [0, 1])
+
+    class TwoPartError(Exception):  # local: it does not pickle
+        def __init__(self, first, second):
+            super().__init__(f"{first}-{second}")
+
+    def fail_oddly(item):
+        if os.getpid() != parent:
+            raise TwoPartError(item, "x")
+        return item
+
+    with pytest.raises(RuntimeError, match="TwoPartError: 1-x"):
+        map_in_forks(fail_oddly, [0, 1])
 
 
 def test_sub_pixel_rays_may_start_where_their_pixel_found_space_empty():

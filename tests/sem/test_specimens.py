@@ -440,3 +440,42 @@ def test_preview_views_show_the_solid(tmp_path, capsys):
                  "--specimen-options", "substrate=false"]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "wrote" in capsys.readouterr().out
+
+
+def _radii_along(specimen, centres, radii, directions):
+    """Distance from each centre to the first surface crossing along each direction (µm),
+    by bisection between the centre (inside) and 1.6 radii out; shape (P, D)."""
+    low = np.zeros((len(centres), len(directions)))
+    high = np.broadcast_to(1.6 * radii[:, None], low.shape).copy()
+    for _ in range(40):
+        middle = 0.5 * (low + high)
+        points = centres[:, None, :] + middle[..., None] * directions[None]
+        inside = specimen.sdf(points.reshape(-1, 3)).reshape(low.shape) < 0
+        low, high = np.where(inside, middle, low), np.where(inside, high, middle)
+    return 0.5 * (low + high)
+
+
+def test_particles_are_lumpy_and_fine_debris_lies_between_them():
+    rng = np.random.default_rng(12)
+    directions = rng.normal(size=(24, 3))
+    directions[:, 2] = np.abs(directions[:, 2]) + 0.5  # upwards, away from the substrate
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    spreads = {}
+    for lumpiness in (0.0, 0.2):
+        specimen = get_specimen("particles", texture=0.0, lumpiness=lumpiness,
+                                debris_count=0, clustering=0.0, count=30)
+        centres, radii = specimen._spheres[:, :3], specimen._spheres[:, 3]
+        found = _radii_along(specimen, centres, radii, directions) / radii[:, None]
+        spreads[lumpiness] = np.median(found.max(axis=1) - found.min(axis=1))
+        assert found.min() >= 1 - lumpiness - 1e-3 and found.max() <= 1 + lumpiness + 1e-3
+    assert spreads[0.0] < 1e-3  # perfect spheres without lumps
+    assert spreads[0.2] > 0.08  # visibly out of round with the default lumpiness
+    default = get_specimen("particles", texture=0.0)
+    assert default.parameters["debris_count"] == 400
+    debris = default._spheres[-400:]
+    assert np.all((debris[:, 3] >= 0.1) & (debris[:, 3] <= 0.4))
+    assert np.all(default.sdf(debris[:, :3]) < 0)  # each grain is solid
+    with pytest.raises(ConfigError, match="lumpiness"):
+        get_specimen("particles", lumpiness=0.5)
+    with pytest.raises(ConfigError, match="debris_count"):
+        get_specimen("particles", debris_count=-1)

@@ -33,7 +33,7 @@ from semrecon.sem.imaging import (
 from semrecon.sem.render import SdfFunction, SurfaceHits, trace_primary_rays
 from semrecon.sem.settings import SemSettings
 from semrecon.sem.specimens.base import Specimen
-from semrecon.sem.threads import map_in_threads, render_threads
+from semrecon.sem.threads import map_in_bands, render_threads
 
 __all__ = ["SDF_CHUNK", "ShadedRays", "ViewScene", "float32_sdf"]
 
@@ -52,7 +52,7 @@ _TETRAHEDRON = np.array([[1.0, -1.0, -1.0], [-1.0, -1.0, 1.0], [-1.0, 1.0, -1.0]
 _NORMAL_OFFSETS = _TETRAHEDRON * _NORMAL_STEP_UM
 
 
-#: Fewer rays than this are shaded in one thread (the threads' overhead would dominate).
+#: Fewer rays than this are shaded in one band (the bands' overhead would dominate).
 _THREAD_MIN_RAYS = 4096
 
 #: Points per SDF call: large batches are memory-bound (4× slower at millions of points
@@ -202,31 +202,44 @@ class ViewScene:
         """Trace rays (N = rows·cols of ``grid``, row-major) and compute their SE yield.
 
         ``start_nm`` gives known safe ray parameters (sub-pixel rays: their pixel's
-        :attr:`ShadedRays.safe_start_nm`). Large grids are shaded in bands of whole cone
-        tiles, one per render thread (:mod:`semrecon.sem.threads`); every ray is
-        independent, so the result does not depend on the banding.
+        :attr:`ShadedRays.safe_start_nm`). Large grids are shaded in interleaved bands, one
+        per render band (:mod:`semrecon.sem.threads`): band j takes the rows of cone tiles
+        j, j + B, j + 2B, … (or rays j, j + B, … of a column of sub-pixel rays), which
+        spreads the specimen's costly rays evenly over the bands. Every ray and every cone
+        tile is independent, so the result does not depend on the banding.
         """
         rows, cols = grid
-        threads = render_threads()
-        band = -(-rows // threads) if cols == 1 else -(-rows // (threads * tile)) * tile
-        if threads == 1 or rows * cols < _THREAD_MIN_RAYS or band >= rows:
+        bands = render_threads()
+        unit = 1 if cols == 1 else tile  # whole cone tiles per band
+        if bands == 1 or rows * cols < _THREAD_MIN_RAYS or -(-rows // unit) < bands:
             return self._shade(origins, directions, grid, tile=tile, start_nm=start_nm)
-        bands = [(r, min(r + band, rows)) for r in range(0, rows, band)]
+        band_of_row = (np.arange(rows) // unit) % bands
+        # a partial last tile row stays last in its band (its tiles are padded at the end)
+        rays = [(np.flatnonzero(band_of_row == band)[:, None] * cols
+                 + np.arange(cols)).ravel() for band in range(bands)]
 
-        def shade_band(limits):
-            first, last = limits[0] * cols, limits[1] * cols
-            return self._shade(origins[first:last], directions[first:last],
-                               (limits[1] - limits[0], cols), tile=tile,
-                               start_nm=None if start_nm is None
-                               else start_nm[:, first:last])
+        def shade_band(index):
+            return self._shade(origins[index], directions[index], (len(index) // cols, cols),
+                               tile=tile,
+                               start_nm=None if start_nm is None else start_nm[:, index])
 
-        parts = map_in_threads(shade_band, bands)
-        joined = {name: np.concatenate([getattr(part, name) for part in parts])
-                  for name in ("signal", "kind", "on_specimen", "t_nm", "surface_t_nm",
-                               "normals")}
+        parts = map_in_bands(shade_band, rays)
+        order = np.concatenate(rays)
+
+        def joined(name: str) -> np.ndarray:
+            values = np.concatenate([getattr(part, name) for part in parts], axis=-1)
+            result = np.empty_like(values)
+            result[..., order] = values
+            return result
+
+        fields = {name: joined(name) for name in ("signal", "kind", "on_specimen", "t_nm",
+                                                  "surface_t_nm")}
+        normals = np.empty((rows * cols, 3))
+        normals[order] = np.concatenate([part.normals for part in parts])
         safe = (None if any(part.safe_start_nm is None for part in parts)
-                else np.concatenate([part.safe_start_nm for part in parts], axis=1))
-        return ShadedRays(**joined, sdf_evaluations=sum(p.sdf_evaluations for p in parts),
+                else joined("safe_start_nm"))
+        return ShadedRays(**fields, normals=normals,
+                          sdf_evaluations=sum(p.sdf_evaluations for p in parts),
                           safe_start_nm=safe)
 
     def _shade(self, origins: np.ndarray, directions: np.ndarray, grid: tuple[int, int], *,

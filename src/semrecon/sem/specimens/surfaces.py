@@ -243,21 +243,38 @@ class IrregularPillarsSpecimen(CompositeSpecimen):
 
 
 class ParticlesSpecimen(CompositeSpecimen):
-    """Oxide particles scattered on a silicon wafer, singly and in small aggregates.
+    """Oxide particles scattered on a silicon wafer, singly and in small aggregates, and fine
+    debris between them.
 
     Radii are log-normal (median ``median_radius_um``, log-σ ``radius_spread``); a fraction
     ``clustering`` of the particles is placed touching an earlier one (aggregates); each sinks
     into the surface by up to ``sink`` × its radius, and a fillet of ``neck_um`` joins it to
     the substrate (the contact neck of adhered particles). Each particle's SE yield varies by
     ±10 % (composition, charging).
+
+    Real particles are not perfect spheres (the pollen images' substrate shows lumpy, flattened
+    and elongated ones, and much fine debris): each particle's radius varies with direction u
+    by ``R(u) = r·(1 + lumpiness·g(u))``, g a sum of three random low-order waves on the unit
+    sphere with max |g| ≤ 1 (:meth:`_lump`); ``debris_count`` small particles (radii
+    log-uniform in ``debris_radius_um``) lie scattered over the region.
     """
 
     def __init__(self, *, region_um: tuple[float, float] = (160.0, 120.0), count: int = 90,
                  median_radius_um: float = 1.5, radius_spread: float = 0.5,
                  clustering: float = 0.3, sink: float = 0.2, neck_um: float = 0.15,
+                 lumpiness: float = 0.2, debris_count: int = 400,
+                 debris_radius_um: tuple[float, float] = (0.1, 0.4),
                  substrate_margin_um: float = 80.0, substrate_thickness_um: float = 10.0,
                  seed: int = 0, texture: float = 1.0) -> None:
         count = _count(count, "count")
+        if isinstance(debris_count, bool) or int(debris_count) != debris_count \
+                or debris_count < 0:
+            raise ConfigError(f"specimen parameter debris_count must be an integer ≥ 0, got "
+                              f"{debris_count!r}.")
+        debris_radius = check_pair(debris_radius_um, "debris_radius_um")
+        if not 0 <= lumpiness <= 0.3:
+            raise ConfigError(f"specimen parameter lumpiness must be in [0, 0.3], got "
+                              f"{lumpiness!r}.")
         region = check_pair(region_um, "region_um", ordered=False)
         check_positive(median_radius_um=median_radius_um,
                        substrate_margin_um=substrate_margin_um,
@@ -288,32 +305,58 @@ class ParticlesSpecimen(CompositeSpecimen):
                        for sx, sy, sz, sr in spheres) and abs(x) < half[0] and abs(y) < half[1]:
                     spheres.append((x, y, z, radius))
                     break
+        # Fine debris: anywhere in the region, possibly on or against a particle.
+        log_low, log_high = np.log(debris_radius)
+        for _ in range(int(debris_count)):
+            radius = float(np.exp(rng.uniform(log_low, log_high)))
+            x, y = rng.uniform(-half, half)
+            spheres.append((float(x), float(y), radius * (1 - sink * rng.random()), radius))
         self._spheres = np.array(spheres)
+        self._lumpiness = float(lumpiness)
+        # Lumps: three wave vectors shared by all particles (|ω| in [1.5, 2.5] on the unit
+        # sphere: one or two bulges each), per-particle amplitudes (Σ|a| = 1) and phases.
+        lump_rng = np.random.default_rng([seed, 778])
+        directions = lump_rng.normal(size=(3, 3))
+        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+        self._lump_waves = directions * lump_rng.uniform(1.5, 2.5, (3, 1))
+        amplitudes = lump_rng.uniform(0.2, 1.0, (len(spheres), 3))
+        self._lump_amplitudes = amplitudes / amplitudes.sum(axis=1, keepdims=True)
+        self._lump_phases = lump_rng.uniform(0, 2 * np.pi, (len(spheres), 3))
+        # |∇f| of f = |d| − r − r·ε·g(u)·s(|d|), s = min(1, |d| / (r(1 − ε))): radial
+        # ≤ 1 + ε/(1 − ε), tangential ≤ ε·W/(1 − ε) with W = max |ω| ≥ |∇_u g|.
+        epsilon = self._lumpiness
+        wave = float(np.linalg.norm(self._lump_waves, axis=1).max())
+        self.part_lipschitz = (float(np.hypot(1 + epsilon / (1 - epsilon),
+                                              epsilon * wave / (1 - epsilon))), 1.0)
+        outer = self._spheres[:, 3] * (1 + epsilon)  # no particle reaches beyond
         self._column_cache: dict[str, list[np.ndarray]] = {}
         self._neck = float(neck_um)
         reach = 2.0 * median_radius_um
-        self._bins = BinnedPrimitives(self._spheres[:, :2], self._spheres[:, 3],
+        self._bins = BinnedPrimitives(self._spheres[:, :2], outer,
                                       bin_um=max(2.0 * median_radius_um, 2.0), reach_um=reach,
                                       low_xy=-half - 10, high_xy=half + 10,
-                                      top_um=float((self._spheres[:, 2]
-                                                    + self._spheres[:, 3]).max()))
+                                      top_um=float((self._spheres[:, 2] + outer).max()))
+        self._top = float((self._spheres[:, 2] + outer).max())
         self._half = (float(half[0] + substrate_margin_um), float(half[1] + substrate_margin_um))
         self._thickness = float(substrate_thickness_um)
-        radii = self._spheres[:, 3]
+        radii = self._spheres[:len(spheres) - int(debris_count), 3]
         info = SpecimenInfo(
             "particles",
-            f"{len(spheres)} oxide particles, single and aggregated, on a silicon wafer "
-            "(Ding's 'surface particle'); origin at the centre of the patch on the substrate",
+            f"{len(radii)} lumpy oxide particles, single and aggregated, and "
+            f"{int(debris_count)} debris grains on a silicon wafer (Ding's 'surface particle'); "
+            "origin at the centre of the patch on the substrate",
             {"region_x": float(region[0]), "region_y": float(region[1]),
              "median_radius": float(np.median(radii)),
-             "max_radius": float(radii.max()), "max_height": float(
-                 (self._spheres[:, 2] + radii).max()),
+             "max_radius": float(radii.max()), "max_height": self._top,
+             "debris_radius_min": debris_radius[0], "debris_radius_max": debris_radius[1],
              "substrate_x": 2 * self._half[0], "substrate_y": 2 * self._half[1]})
         self._setup(info, (OXIDE_PARTICLE, SILICON_WAFER), seed=seed, texture=texture,
                     correlation_um=0.6, parameters={
                         "region_um": tuple(region), "count": count,
                         "median_radius_um": median_radius_um, "radius_spread": radius_spread,
                         "clustering": clustering, "sink": sink, "neck_um": neck_um,
+                        "lumpiness": lumpiness, "debris_count": debris_count,
+                        "debris_radius_um": tuple(debris_radius),
                         "substrate_margin_um": substrate_margin_um,
                         "substrate_thickness_um": substrate_thickness_um, "seed": seed,
                         "texture": texture})
@@ -331,16 +374,37 @@ class ParticlesSpecimen(CompositeSpecimen):
         index = np.where(valid, candidates, 0)
         key = np.dtype(x.dtype).name
         if key not in self._column_cache:
-            self._column_cache[key] = [np.ascontiguousarray(self._spheres[:, i], dtype=x.dtype)
-                                       for i in range(4)]
-        cx, cy, cz, radius = (np.take(column, index) for column in self._column_cache[key])
+            table = np.column_stack([self._spheres, self._lump_amplitudes, self._lump_phases])
+            self._column_cache[key] = [np.ascontiguousarray(table[:, i], dtype=x.dtype)
+                                       for i in range(table.shape[1])]
+        columns = self._column_cache[key]
+        cx, cy, cz, radius = (np.take(column, index) for column in columns[:4])
         dx, dy, dz = x[rows, None] - cx, y[rows, None] - cy, z[rows, None] - cz
-        candidate = np.where(valid, np.sqrt(dx * dx + dy * dy + dz * dz) - radius, np.inf)
+        length = np.sqrt(dx * dx + dy * dy + dz * dz)
+        surface = radius
+        if self._lumpiness > 0:
+            surface = radius + radius * self._lump(dx, dy, dz, length, radius, index, columns)
+        candidate = np.where(valid, length - surface, np.inf)
         best = np.argmin(candidate, axis=1)
         picked = np.arange(len(rows))
         distance[rows] = candidate[picked, best]
         which[rows] = np.where(valid[picked, best], index[picked, best], -1)
         return distance, which
+
+    def _lump(self, dx, dy, dz, length, radius, index, columns):
+        """ε·g(u)·s(|d|): the relative change of each candidate particle's radius towards
+        the point (offsets d = (dx, dy, dz), |d| = ``length``), faded to 0 at the centre."""
+        dtype = dx.dtype.type
+        epsilon = dtype(self._lumpiness)
+        inverse = 1 / np.maximum(length, dtype(1e-9))
+        ux, uy, uz = dx * inverse, dy * inverse, dz * inverse
+        lump = np.zeros_like(dx)
+        for k, (wx, wy, wz) in enumerate(self._lump_waves.astype(dx.dtype)):
+            amplitude = np.take(columns[4 + k], index)
+            phase = np.take(columns[7 + k], index)
+            lump += amplitude * np.cos(ux * wx + uy * wy + uz * wz + phase)
+        fade = np.minimum(length / (radius * (1 - epsilon)), dtype(1))
+        return epsilon * lump * fade
 
     def part_sdfs(self, x, y, z):
         particles, _ = self._nearest_particle(x, y, z)
@@ -369,5 +433,4 @@ class ParticlesSpecimen(CompositeSpecimen):
 
     def shape_bounds(self):
         hx, hy = self._half
-        top = float((self._spheres[:, 2] + self._spheres[:, 3]).max())
-        return np.array([[-hx, -hy, -self._thickness], [hx, hy, top]])
+        return np.array([[-hx, -hy, -self._thickness], [hx, hy, self._top]])
