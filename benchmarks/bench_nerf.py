@@ -26,7 +26,8 @@ texture, control errors — are kept; 20 fast-scan frames averaged per image)::
         --size 300x300 --out runs/acq_cantilever300
     semrecon preprocess runs/acq_cantilever300 --out runs/nerf_cantilever300 --no-track
     semrecon acquire --specimen nanotube --series rotation --step-deg 1 --frames 20 \
-        --size 640x480 --no-calibrate --out runs/acq_nanotube360
+        --size 640x480 --tracking-refine translation --template-half-px 40 \
+        --anchor-on-axis --out runs/acq_nanotube360
     semrecon preprocess runs/acq_nanotube360 --out runs/acq_nanotube360_crop \
         --crop 170 90 300 300 --denoise none --segment none --no-null-background --no-track
     semrecon preprocess runs/acq_nanotube360_crop --out runs/nerf_nanotube300 --no-track
@@ -35,10 +36,11 @@ texture, control errors — are kept; 20 fast-scan frames averaged per image)::
 truth on the cantilever); re-tracking them in the denoised frames with the default template
 refinement drifted to 4.4 px RMS. The nanotube's 300×300 rendered region (the paper's) is
 cropped round the anchor before the NLM (which is local, so only the crop's border differs
-from denoising the full frame, at a third of the cost). Its J/f/X₀ calibration stopped at
-frame 0 (anchor predicted out of view), so it runs on the nominal J, f and X₀
-(``--no-calibrate``), every other control error kept; a 300×300 acquisition lost the anchor
-at frame 0.
+from denoising the full frame, at a third of the cost). The nanotube turns about its own
+axis, so its anchor (on the axis, at the fracture) is tracked with ``--anchor-on-axis``:
+the row from the silhouette's midline, the column from an 81×81 px template (see
+:mod:`semrecon.tracking.silhouette_axis`); the corner tracker of the cantilever would
+follow the outline's corner, which is no material point.
 
 Then one case at a time, merging into one JSON (the table printed covers every case in it)::
 

@@ -22,10 +22,12 @@ from semrecon.core.units import NM_PER_UM
 from semrecon.geometry import PAPER_ROTATION_AXIS, normalize_axis
 from semrecon.robot.control import CONTROL_METHODS
 
-__all__ = ["PAPER_CANTILEVER_ANCHOR_NM", "AcquireConfig"]
+__all__ = ["PAPER_CANTILEVER_ANCHOR_NM", "PAPER_NANOTUBE_ANCHOR_NM", "AcquireConfig"]
 
 #: The cantilever anchor's calibrated start position, NanoNeRF Sec. IV-A (nm).
 PAPER_CANTILEVER_ANCHOR_NM = (396123.0, 0.0, 214680.0)
+#: The nanotube's calibrated initial anchor X₀ in NanoNeRF Sec. IV-A (nm).
+PAPER_NANOTUBE_ANCHOR_NM = (214680.0, 0.0, 214680.0)
 
 
 def _parse_pair(text: str) -> tuple[float, float]:
@@ -75,11 +77,18 @@ class AcquireConfig:
     tracking_refine: Literal["corner", "affine", "translation", "quadratic"] = option(
         "corner", "rotation: the tracker's sub-pixel step (corner: re-locate a tip apex in "
         "each image; affine/translation: align the template)")
+    template_half_px: int = option(
+        12, "rotation: half-size of the anchor's square template (px; 12 → 25×25 px, right "
+        "for a tip apex; a blunt end like the nanotube's needs more of its outline)")
+    anchor_on_axis: bool = option(
+        False, "rotation: the anchor lies on the axis of a body turning about itself (the "
+        "nanotube): its row comes from the silhouette's midline, its column from the template")
     calibrate: bool = option(True, "rotation: calibrate J, f and X0 against the SEM first "
                              "(else use the nominal values given here)")
     misalignment_um: float | None = option(
         None, "rotation: distance of the anchor from the rotation axis (µm; default the "
-        "paper's cantilever anchor [396123, 0, 214680] nm, 451 µm)")
+        "paper's calibrated anchor: cantilever [396123, 0, 214680] nm, 451 µm; nanotube "
+        "[214680, 0, 214680] nm, 304 µm)")
     axis: tuple[float, float, float] = option(
         tuple(float(c) for c in PAPER_ROTATION_AXIS),
         "rotation: the true rotation axis f of the virtual robot (default the paper's)")
@@ -108,7 +117,7 @@ class AcquireConfig:
                               f"quadratic, got {self.tracking_refine!r}.")
         if self.control not in CONTROL_METHODS:
             raise ConfigError(f"control must be one of {CONTROL_METHODS}, got {self.control!r}.")
-        for name in ("frames", "control_frames"):
+        for name in ("frames", "control_frames", "template_half_px"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}.")
@@ -181,7 +190,8 @@ class AcquireConfig:
         from semrecon.robot.kinematics import RobotGeometry
 
         if self.misalignment_um is None:
-            return np.array(PAPER_CANTILEVER_ANCHOR_NM)
+            return np.array(PAPER_NANOTUBE_ANCHOR_NM if self.specimen_name == "nanotube"
+                            else PAPER_CANTILEVER_ANCHOR_NM)
         return RobotGeometry.with_misalignment(self.misalignment_um * NM_PER_UM,
                                                self.axis).anchor0_nm
 

@@ -167,6 +167,22 @@ def _bench_state(bench: VirtualBench, sensor: ImageAnchorSensor, journal: Acquis
     }
 
 
+def _calibration_reach_px(config: AcquireConfig, sensor: ImageAnchorSensor) -> float:
+    """How far the calibration may move the anchor in the image (px).
+
+    A third of the smaller image side; an anchor on a body's axis (``anchor_on_axis``)
+    also keeps both edges of the outline in view, 10 px inside the frame.
+    """
+    reach = 0.3 * min(config.size)
+    if sensor.axis_clearance_px is not None:
+        reach = min(reach, sensor.axis_clearance_px - 10.0)
+    if reach < 10.0:
+        raise ConfigError(f"the body's outline leaves only {sensor.axis_clearance_px:.0f} px "
+                          "of vacuum above or below it, too little to calibrate with the "
+                          "anchor on its axis; use a lower magnification or a taller frame.")
+    return reach
+
+
 def _calibrate(config: AcquireConfig, bench: VirtualBench, journal: AcquisitionJournal,
                robot, log: EventLog) -> None:
     """Calibrate J, f and X₀, bring the anchor to its target, and journal the result."""
@@ -175,16 +191,23 @@ def _calibrate(config: AcquireConfig, bench: VirtualBench, journal: AcquisitionJ
     anchor = (np.asarray(config.anchor_px, dtype=float) if config.anchor_px is not None
               else np.asarray(default_anchor_px(bench.camera)))
     image_sensor = ImageAnchorSensor.from_scan(microscope, first.image, anchor,
+                                               half_size_px=config.template_half_px,
+                                               on_axis=config.anchor_on_axis,
                                                frames=config.control_frames,
                                                min_confidence=config.min_confidence,
                                                refine=config.tracking_refine)
+    first_template = image_sensor.template
     sensor = RecordingSensor(image_sensor, log)
     start_reading, start_commanded = robot.read(), robot.commanded()
     result = calibrate_bench(
         robot, sensor, anchor, calibrate=config.calibrate,
         nominal_jacobian=bench.camera.jacobian_px_per_nm, nominal_axis=config.axis,
-        nominal_anchor0_nm=config.anchor0_nm, max_displacement_px=0.3 * min(config.size),
+        nominal_anchor0_nm=config.anchor0_nm, max_displacement_px=_calibration_reach_px(
+            config, image_sensor),
         tolerance_px=config.tolerance_px)
+    # The sweep ends at the starting angle, so the first image's template (cut where the
+    # user put the anchor) holds again; the sweep's key frames would carry their drift on.
+    image_sensor.restore_template(first_template)
     calibration = result["calibration"]
     truth = {"jacobian_px_per_nm": bench.camera.jacobian_px_per_nm,
              "axis": bench.geometry.axis, "anchor0_nm": bench.geometry.anchor0_nm}

@@ -17,6 +17,7 @@ is dominated by the beam, whose foreshortening drags the match off the apex.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -54,12 +55,23 @@ class ImageAnchorSensor:
         The tracker's sub-pixel step. ``"corner"`` re-locates an anchor that is a corner of
         the silhouette (a tip apex) in each image itself, so template updates cannot drift;
         the others align the template (see :func:`semrecon.preprocess.track_template`).
+    keyframe_min_confidence : float
+        Aligning refinements: a key frame is cut only from a match at least this good
+        (ZNCC after alignment), so a poor match never becomes the template.
+    axis : (int, float), optional
+        The anchor lies on the axis of a body that turns about itself (a tube along u):
+        ``(side, offset_px)``, the body's side of the anchor (+1: towards +u) and the
+        anchor's row minus the silhouette's midline in the first image. The anchor's row
+        then comes from the midline (:mod:`semrecon.tracking.silhouette_axis`), its column
+        from the template, and control scans span the frame's full height.
     """
 
     def __init__(self, microscope, template, *, frames: int = 2,
                  search_radius_px: float = 12.0, min_confidence: float = 0.5,
                  refresh_below: float = 0.9, smooth_sigma_px: float = 1.0,
-                 refresh_frames: int = 16, refine: str = "corner") -> None:
+                 refresh_frames: int = 16, refine: str = "corner",
+                 keyframe_min_confidence: float = 0.8,
+                 axis: tuple[int, float] | None = None) -> None:
         if frames < 1:
             raise ConfigError(f"frames must be a positive integer, got {frames!r}.")
         self.microscope = microscope
@@ -73,20 +85,36 @@ class ImageAnchorSensor:
         self.smooth_sigma_px = float(smooth_sigma_px)
         self.refresh_frames = int(refresh_frames)
         self.refine = refine
+        self.keyframe_min_confidence = float(keyframe_min_confidence)
+        self.axis = None if axis is None else (int(axis[0]), float(axis[1]))
+        self.axis_clearance_px: float | None = None
         self.last_scan = None
 
     @classmethod
     def from_scan(cls, microscope, image, anchor_px, *, half_size_px: int = 12,
-                  **options) -> ImageAnchorSensor:
-        """Cut the template around ``anchor_px`` in ``image`` (a full frame)."""
+                  on_axis: bool = False, **options) -> ImageAnchorSensor:
+        """Cut the template around ``anchor_px`` in ``image`` (a full frame).
+
+        ``on_axis``: the anchor lies on the axis of a body turning about itself; its
+        side and offset from the silhouette's midline are measured here (see ``axis``).
+        """
         from semrecon.tracking import AnchorTemplate, TrackingError
+        from semrecon.tracking.silhouette_axis import body_side, silhouette_midline
 
         try:
             template = AnchorTemplate.from_image(image, anchor_px, half_size_px=half_size_px,
                                                  frame="first image")
+            if on_axis:
+                side = body_side(image, anchor_px)
+                midline = silhouette_midline(image, float(anchor_px[0]), side=side)
+                options["axis"] = (side, float(anchor_px[1]) - midline.v_mid_px)
         except TrackingError as error:
             raise TrackingLostError(f"cannot start tracking: {error}") from None
-        return cls(microscope, template, **options)
+        sensor = cls(microscope, template, **options)
+        if on_axis:  # vacuum rows beyond the outline: how far the body may move across
+            sensor.axis_clearance_px = min(midline.v_top_px,
+                                           image.shape[0] - 1 - midline.v_bottom_px)
+        return sensor
 
     def _reach_px(self) -> int:
         """Half-size of the control scan window (pixels)."""
@@ -102,6 +130,17 @@ class ImageAnchorSensor:
                       margin_px=max(self.template.shape) / 2 + 1, what="anchor (predicted)")
         size_u, size_v = min(2 * reach + 1, width), min(2 * reach + 1, height)
         u0 = int(np.clip(round(float(expected_px[0])) - reach, 0, width - size_u))
+        if self.axis is not None:  # the midline needs both edges, beside the anchor
+            from semrecon.tracking.silhouette_axis import AXIS_COLUMNS_PX
+
+            size_v = height
+            low = round(float(expected_px[0])) - reach
+            high = round(float(expected_px[0])) + reach
+            if self.axis[0] > 0:
+                high = max(high, round(float(expected_px[0])) + AXIS_COLUMNS_PX[1] + 2)
+            else:
+                low = min(low, round(float(expected_px[0])) - AXIS_COLUMNS_PX[1] - 2)
+            u0, size_u = max(low, 0), min(high, width - 1) - max(low, 0) + 1
         v0 = int(np.clip(round(float(expected_px[1])) - reach, 0, height - size_v))
         return (u0, v0, size_u, size_v)
 
@@ -110,25 +149,46 @@ class ImageAnchorSensor:
 
         centre = None if expected_px is None else tuple(np.asarray(expected_px) - offset)
         try:
-            return track_template(
+            found = track_template(
                 image, self.template, search_center_px=centre,
                 search_radius_px=None if centre is None else radius,
                 smooth_sigma_px=self.smooth_sigma_px, deformation=self.deformation,
                 refine=self.refine, min_confidence=self.min_confidence, frame="control scan")
+            if self.axis is not None:
+                found = self._onto_axis(image, found)
         except TrackingError as error:
             raise TrackingLostError(f"anchor tracking failed ({error}); stopping with what "
                                     "has been acquired.") from None
+        return found
+
+    def _onto_axis(self, image, found):
+        """The template's column, the silhouette midline's row (plus the first offset)."""
+        from semrecon.tracking.silhouette_axis import silhouette_midline
+
+        side, offset = self.axis
+        midline = silhouette_midline(image, found.u, side=side)
+        return dataclasses.replace(found, v=midline.v_mid_px + offset)
 
     def _refresh_due(self, found) -> bool:
         if self.refine == "corner":  # the apex is re-located in the image: no drift to fear
             return found.peak_ncc < self.refresh_below
-        return found.peak_ncc < self.refresh_below <= found.confidence
+        # A key frame while the aligned match is still trustworthy: the appearance has
+        # changed (coarse peak below refresh_below) but the alignment holds.
+        return (found.peak_ncc < self.refresh_below
+                and found.confidence >= self.keyframe_min_confidence)
 
     def _recut(self, image, uv_in_image) -> None:
         from semrecon.tracking import AnchorTemplate
 
         self.template = AnchorTemplate.from_image(image, uv_in_image,
                                                   half_size_px=self.template.shape[0] // 2)
+        self.template_version += 1
+        self.deformation = None
+
+    def restore_template(self, template) -> None:
+        """Go back to ``template`` (e.g. the first image's, once the specimen is back at
+        the angle it was cut at), dropping the key frames' accumulated drift."""
+        self.template = template
         self.template_version += 1
         self.deformation = None
 
@@ -173,7 +233,8 @@ class ImageAnchorSensor:
         return {"template_patch": self.template.patch,
                 "template_anchor_offset_px": list(self.template.anchor_offset_px),
                 "template_version": self.template_version,
-                "deformation": None if self.deformation is None else list(self.deformation)}
+                "deformation": None if self.deformation is None else list(self.deformation),
+                "axis": None if self.axis is None else list(self.axis)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         from semrecon.tracking import AnchorTemplate
@@ -183,3 +244,5 @@ class ImageAnchorSensor:
         self.template_version = int(state["template_version"])
         self.deformation = (None if state["deformation"] is None
                             else tuple(state["deformation"]))
+        axis = state.get("axis")
+        self.axis = None if axis is None else (int(axis[0]), float(axis[1]))
