@@ -40,7 +40,9 @@ from denoising the full frame, at a third of the cost). The nanotube turns about
 axis, so its anchor (on the axis, at the fracture) is tracked with ``--anchor-on-axis``:
 the row from the silhouette's midline, the column from an 81×81 px template (see
 :mod:`semrecon.tracking.silhouette_axis`); the corner tracker of the cantilever would
-follow the outline's corner, which is no material point.
+follow the outline's corner, which is no material point. Not yet sufficient: the column
+(along the axis) drifts with the key-frame templates and the acquisition stops at 90° (see
+docs/nerf.md), so the nanotube cases have no data yet.
 
 Then one case at a time, merging into one JSON (the table printed covers every case in it)::
 
