@@ -207,7 +207,7 @@ def _calibrate(config: AcquireConfig, bench: VirtualBench, journal: AcquisitionJ
         tolerance_px=config.tolerance_px)
     # The sweep ends at the starting angle, so the first image's template (cut where the
     # user put the anchor) holds again; the sweep's key frames would carry their drift on.
-    image_sensor.restore_template(first_template)
+    image_sensor.use_template(first_template)
     calibration = result["calibration"]
     truth = {"jacobian_px_per_nm": bench.camera.jacobian_px_per_nm,
              "axis": bench.geometry.axis, "anchor0_nm": bench.geometry.anchor0_nm}

@@ -133,14 +133,11 @@ class ImageAnchorSensor:
         if self.axis is not None:  # the midline needs both edges, beside the anchor
             from semrecon.tracking.silhouette_axis import AXIS_COLUMNS_PX
 
-            size_v = height
-            low = round(float(expected_px[0])) - reach
-            high = round(float(expected_px[0])) + reach
-            if self.axis[0] > 0:
-                high = max(high, round(float(expected_px[0])) + AXIS_COLUMNS_PX[1] + 2)
-            else:
-                low = min(low, round(float(expected_px[0])) - AXIS_COLUMNS_PX[1] - 2)
-            u0, size_u = max(low, 0), min(high, width - 1) - max(low, 0) + 1
+            u = round(float(expected_px[0]))
+            beside = self.axis[0] * (AXIS_COLUMNS_PX[1] + 2)
+            low = max(min(u - reach, u + beside), 0)
+            high = min(max(u + reach, u + beside), width - 1)
+            u0, size_u, size_v = low, high - low + 1, height
         v0 = int(np.clip(round(float(expected_px[1])) - reach, 0, height - size_v))
         return (u0, v0, size_u, size_v)
 
@@ -180,14 +177,12 @@ class ImageAnchorSensor:
     def _recut(self, image, uv_in_image) -> None:
         from semrecon.tracking import AnchorTemplate
 
-        self.template = AnchorTemplate.from_image(image, uv_in_image,
-                                                  half_size_px=self.template.shape[0] // 2)
-        self.template_version += 1
-        self.deformation = None
+        self.use_template(AnchorTemplate.from_image(image, uv_in_image,
+                                                    half_size_px=self.template.shape[0] // 2))
 
-    def restore_template(self, template) -> None:
-        """Go back to ``template`` (e.g. the first image's, once the specimen is back at
-        the angle it was cut at), dropping the key frames' accumulated drift."""
+    def use_template(self, template) -> None:
+        """Track with ``template`` from now on (a new key frame, or the first image's once
+        the specimen is back at the angle it was cut at, dropping the key frames' drift)."""
         self.template = template
         self.template_version += 1
         self.deformation = None
