@@ -105,11 +105,16 @@ def test_import_sorts_by_tilt_and_keeps_records(tmp_path, capsys):
     assert dataset.camera.pixel_size_nm == pytest.approx(250.0)
 
 
+def _plain_frames(folder, count: int) -> list:
+    """``count`` PNG frames without SEM metadata in ``folder``."""
+    paths = [folder / f"frame{i}.png" for i in range(count)]
+    for i, path in enumerate(paths):
+        cv2.imwrite(str(path), sample_indices(seed=i))
+    return paths
+
+
 def test_import_files_without_metadata_with_command_line_values(tmp_path, capsys):
-    paths = []
-    for i in range(3):
-        paths.append(tmp_path / f"frame{i}.png")
-        cv2.imwrite(str(paths[-1]), sample_indices(seed=i))
+    paths = _plain_frames(tmp_path, 3)
     out = tmp_path / "ds"
     code = main(["import", *map(str, paths), "--out", str(out), "--pixel-size-nm", "12.5",
                  "--tilt-start", "-5", "--tilt-step", "5"])
@@ -307,10 +312,7 @@ def test_tilt_outside_the_sane_range(tmp_path, capsys):
 
 
 def test_a_tilt_axis_given_on_the_command_line_replaces_the_assumption(tmp_path, capsys):
-    paths = []
-    for i in range(2):
-        paths.append(tmp_path / f"frame{i}.png")
-        cv2.imwrite(str(paths[-1]), sample_indices(seed=i))
+    paths = _plain_frames(tmp_path, 2)
     out = tmp_path / "ds"
     code = main(["import", *map(str, paths), "--out", str(out), "--pixel-size-nm", "12.5",
                  "--tilt-start", "-5", "--tilt-step", "10", "--tilt-axis-deg", "30"])
