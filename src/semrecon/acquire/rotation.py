@@ -174,8 +174,9 @@ def _calibration_reach_px(config: AcquireConfig, sensor: ImageAnchorSensor) -> f
     also keeps both edges of the outline in view, 10 px inside the frame.
     """
     reach = 0.3 * min(config.size)
-    if sensor.axis_clearance_px is not None:
-        reach = min(reach, sensor.axis_clearance_px - 10.0)
+    if sensor.axis_clearance_px is None:
+        return reach
+    reach = min(reach, sensor.axis_clearance_px - 10.0)
     if reach < 10.0:
         raise ConfigError(f"the body's outline leaves only {sensor.axis_clearance_px:.0f} px "
                           "of vacuum above or below it, too little to calibrate with the "
