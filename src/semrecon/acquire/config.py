@@ -82,7 +82,8 @@ class AcquireConfig:
         "for a tip apex; a blunt end like the nanotube's needs more of its outline)")
     anchor_on_axis: bool = option(
         False, "rotation: the anchor lies on the axis of a body turning about itself (the "
-        "nanotube): its row comes from the silhouette's midline, its column from the template")
+        "nanotube): its row comes from the silhouette's midline, its column from the template "
+        "during the calibration and from the outline's free end after it")
     calibrate: bool = option(True, "rotation: calibrate J, f and X0 against the SEM first "
                              "(else use the nominal values given here)")
     misalignment_um: float | None = option(

@@ -94,7 +94,8 @@ class _RotationSession:
         state = header["state"]
         self.image_sensor = ImageAnchorSensor(
             bench.microscope, self._template(state["sensor"]), frames=config.control_frames,
-            min_confidence=config.min_confidence, refine=config.tracking_refine)
+            min_confidence=config.min_confidence, refine=config.tracking_refine,
+            angle_source=lambda: robot.read().rotation_deg)
         self.sensor = RecordingSensor(self.image_sensor, log)
         self.controller = build_controller(header, robot, self.sensor, method=config.control,
                                            tolerance_px=config.tolerance_px,
@@ -112,6 +113,9 @@ class _RotationSession:
         sensor = dict(state["sensor"])
         sensor["template_patch"] = self.journal.load_array(sensor.pop("template"))
         self.image_sensor.load_state_dict(sensor)
+        if self.image_sensor.axis is not None and self.image_sensor.end_reference is not None:
+            # calibrated: the column from the outline's end, which cannot drift
+            self.image_sensor.attach_orbit(self.camera.jacobian_px_per_nm, self.axis)
         if state.get("controller") is not None:
             self.controller.load_state_dict(state["controller"])
 
@@ -196,7 +200,8 @@ def _calibrate(config: AcquireConfig, bench: VirtualBench, journal: AcquisitionJ
                                                on_axis=config.anchor_on_axis,
                                                frames=config.control_frames,
                                                min_confidence=config.min_confidence,
-                                               refine=config.tracking_refine)
+                                               refine=config.tracking_refine,
+                                               angle_source=lambda: robot.read().rotation_deg)
     first_template = image_sensor.template
     sensor = RecordingSensor(image_sensor, log)
     start_reading, start_commanded = robot.read(), robot.commanded()

@@ -17,6 +17,7 @@ is dominated by the beam, whose foreshortening drags the match off the apex.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from typing import Any
 
@@ -63,7 +64,12 @@ class ImageAnchorSensor:
         ``(side, offset_px)``, the body's side of the anchor (+1: towards +u) and the
         anchor's row minus the silhouette's midline in the first image. The anchor's row
         then comes from the midline (:mod:`semrecon.tracking.silhouette_axis`), its column
-        from the template, and control scans span the frame's full height.
+        from the template until :meth:`attach_orbit` (after calibration) and from the
+        outline's free end afterwards, and control scans span the frame's full height.
+    angle_source : callable, optional
+        Returns the rotary stage's reading (degrees) when called: with ``axis``, every
+        observation also records the outline end's row offset at that angle (the
+        :class:`~semrecon.tracking.silhouette_axis.EndOrbit` is fitted to them).
     """
 
     def __init__(self, microscope, template, *, frames: int = 2,
@@ -71,7 +77,7 @@ class ImageAnchorSensor:
                  refresh_below: float = 0.9, smooth_sigma_px: float = 1.0,
                  refresh_frames: int = 16, refine: str = "corner",
                  keyframe_min_confidence: float = 0.8,
-                 axis: tuple[int, float] | None = None) -> None:
+                 axis: tuple[int, float] | None = None, angle_source=None) -> None:
         if frames < 1:
             raise ConfigError(f"frames must be a positive integer, got {frames!r}.")
         self.microscope = microscope
@@ -89,6 +95,12 @@ class ImageAnchorSensor:
         self.axis = None if axis is None else (int(axis[0]), float(axis[1]))
         self.axis_clearance_px: float | None = None
         self.last_scan = None
+        self.angle_source = angle_source
+        #: (θ₀ deg, Δu₀, Δv₀ px): the outline end's offset from the anchor in the first image.
+        self.end_reference: tuple[float, float, float] | None = None
+        #: Row offsets Δv (px) of the outline's end from the anchor, by angle (deg).
+        self.end_observations: dict[float, float] = {}
+        self.orbit = None
 
     @classmethod
     def from_scan(cls, microscope, image, anchor_px, *, half_size_px: int = 12,
@@ -99,7 +111,7 @@ class ImageAnchorSensor:
         side and offset from the silhouette's midline are measured here (see ``axis``).
         """
         from semrecon.tracking import AnchorTemplate, TrackingError
-        from semrecon.tracking.silhouette_axis import body_side, silhouette_midline
+        from semrecon.tracking.silhouette_axis import body_side, outline_end, silhouette_midline
 
         try:
             template = AnchorTemplate.from_image(image, anchor_px, half_size_px=half_size_px,
@@ -108,13 +120,36 @@ class ImageAnchorSensor:
                 side = body_side(image, anchor_px)
                 midline = silhouette_midline(image, float(anchor_px[0]), side=side)
                 options["axis"] = (side, float(anchor_px[1]) - midline.v_mid_px)
+                end = outline_end(image, side=side)
         except TrackingError as error:
             raise TrackingLostError(f"cannot start tracking: {error}") from None
         sensor = cls(microscope, template, **options)
         if on_axis:  # vacuum rows beyond the outline: how far the body may move across
             sensor.axis_clearance_px = min(midline.v_top_px,
                                            image.shape[0] - 1 - midline.v_bottom_px)
+            if sensor.angle_source is not None:
+                sensor.end_reference = (float(sensor.angle_source()),
+                                        end.u_px - float(anchor_px[0]),
+                                        end.v_px - float(anchor_px[1]))
         return sensor
+
+    def attach_orbit(self, jacobian_px_per_nm, axis) -> None:
+        """Take the anchor's column from the outline's free end from now on.
+
+        Needs the calibrated J and f (so after the calibration) and an anchor on the axis
+        whose first image recorded the end (``from_scan(..., on_axis=True)`` with an
+        ``angle_source``). Unlike the template, whose key frames carry their errors on
+        (measured on the nanotube: 1.1 px RMS, −2.6 px after 80°), the end is the same
+        material point in every view, so the column cannot drift.
+        """
+        from semrecon.tracking.silhouette_axis import EndOrbit
+
+        if self.axis is None or self.end_reference is None or self.angle_source is None:
+            raise ConfigError("attach_orbit needs an anchor on the body's axis whose first "
+                              "image recorded the outline's end (on_axis with an "
+                              "angle_source).")
+        self.orbit = EndOrbit(jacobian_px_per_nm, axis, self.end_reference)
+        self.orbit.observations = self.end_observations
 
     def _reach_px(self) -> int:
         """Half-size of the control scan window (pixels)."""
@@ -146,6 +181,8 @@ class ImageAnchorSensor:
 
         centre = None if expected_px is None else tuple(np.asarray(expected_px) - offset)
         try:
+            if self.orbit is not None and centre is not None:
+                return self._on_outline(image, centre, radius)
             found = track_template(
                 image, self.template, search_center_px=centre,
                 search_radius_px=None if centre is None else radius,
@@ -160,13 +197,55 @@ class ImageAnchorSensor:
 
     def _onto_axis(self, image, found):
         """The template's column, the silhouette midline's row (plus the first offset)."""
-        from semrecon.tracking.silhouette_axis import silhouette_midline
+        from semrecon.tracking import TrackingError
+        from semrecon.tracking.silhouette_axis import outline_end, silhouette_midline
 
         side, offset = self.axis
         midline = silhouette_midline(image, found.u, side=side)
-        return dataclasses.replace(found, v=midline.v_mid_px + offset)
+        found = dataclasses.replace(found, v=midline.v_mid_px + offset)
+        if self.angle_source is not None:  # the end's row offset, for the orbit's fit
+            # not in this window (TrackingError): the template alone is the sensor here
+            with contextlib.suppress(TrackingError):
+                self._record_end(outline_end(image, side=side).v_px - found.v)
+        return found
+
+    def _record_end(self, dv_px: float) -> None:
+        if self.orbit is not None:
+            self.orbit.add(float(self.angle_source()), dv_px)  # shares end_observations
+        else:
+            self.end_observations[round(float(self.angle_source()), 4)] = float(dv_px)
+
+    def _on_outline(self, image, centre, radius):
+        """The anchor from the outline alone: row from the midline, column from the end.
+
+        The confidence is the fraction of the midline's columns in which both edges were
+        found (it falls as the body leaves the window or something crosses its edges).
+        """
+        from semrecon.tracking import TrackingError, TrackResult
+        from semrecon.tracking.silhouette_axis import (
+            AXIS_COLUMNS_PX,
+            outline_end,
+            silhouette_midline,
+        )
+
+        side, offset = self.axis
+        end = outline_end(image, side=side)
+        u = float(centre[0])
+        for _ in range(2):  # the midline's row at the end-derived column, then the column
+            midline = silhouette_midline(image, u, side=side)
+            v = midline.v_mid_px + offset
+            self._record_end(end.v_px - v)
+            u = end.u_px - self.orbit.du_px(float(self.angle_source()))
+        moved = float(np.hypot(u - centre[0], v - centre[1]))
+        if moved > radius:
+            raise TrackingError(f"the outline puts the anchor {moved:.1f} px from where it "
+                                f"was predicted, beyond the ±{radius:.0f} px search radius.")
+        confidence = min(1.0, midline.columns / float(AXIS_COLUMNS_PX[1] - AXIS_COLUMNS_PX[0]))
+        return TrackResult(u, v, confidence, peak_ncc=confidence)
 
     def _refresh_due(self, found) -> bool:
+        if self.orbit is not None:  # the outline needs no template
+            return False
         if self.refine == "corner":  # the apex is re-located in the image: no drift to fear
             return found.peak_ncc < self.refresh_below
         # A key frame while the aligned match is still trustworthy: the appearance has
@@ -229,7 +308,10 @@ class ImageAnchorSensor:
                 "template_anchor_offset_px": list(self.template.anchor_offset_px),
                 "template_version": self.template_version,
                 "deformation": None if self.deformation is None else list(self.deformation),
-                "axis": None if self.axis is None else list(self.axis)}
+                "axis": None if self.axis is None else list(self.axis),
+                "end_reference": (None if self.end_reference is None
+                                  else list(self.end_reference)),
+                "end_observations": [[a, dv] for a, dv in self.end_observations.items()]}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         from semrecon.tracking import AnchorTemplate
@@ -241,3 +323,11 @@ class ImageAnchorSensor:
                             else tuple(state["deformation"]))
         axis = state.get("axis")
         self.axis = None if axis is None else (int(axis[0]), float(axis[1]))
+        reference = state.get("end_reference")
+        self.end_reference = None if reference is None else tuple(map(float, reference))
+        self.end_observations.clear()  # in place: an attached orbit shares the dict
+        self.end_observations.update({float(a): float(dv)
+                                      for a, dv in state.get("end_observations", [])})
+        if self.orbit is not None:
+            self.orbit.reference = self.end_reference
+            self.orbit.refresh()

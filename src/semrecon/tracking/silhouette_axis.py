@@ -7,8 +7,12 @@ a 60 µm tube at 1000×), so a template that follows it walks off the anchor acr
 (measured: 47 px in 40 steps). The silhouette, however, is the same at every angle: the
 anchor on the axis lies midway between the outline's two edges. This module measures that
 midline; the sensor (:mod:`semrecon.acquire.sensing`) takes the anchor's position *across*
-the axis from it and its position *along* the axis — which a turn about the axis does not
-change for any material point — from the template.
+the axis from it. Along the axis a template drifts too (its key frames carry their errors
+on: 1.1 px RMS and −2.6 px after 80° on the nanotube), so once J and f are calibrated the
+anchor's column comes from the outline's free end (:func:`outline_end`), the furthest point
+of the solid along the axis — a material point whose small orbit about the slightly tilted
+axis (:class:`EndOrbit`) is fitted to the end's rows, which the midline measures
+drift-free.
 
 Only the edges beside the anchor, on the body's side of it and clear of its end, are used
 (the broken end itself changes with the angle), each found column by column at the half-way
@@ -25,7 +29,8 @@ from scipy import ndimage
 
 from semrecon.tracking.anchor import TrackingError
 
-__all__ = ["AXIS_COLUMNS_PX", "AxisMidline", "body_side", "silhouette_midline"]
+__all__ = ["AXIS_COLUMNS_PX", "AxisMidline", "EndOrbit", "OutlineEnd", "body_side", "outline_end",
+           "silhouette_midline"]
 
 #: Columns beside the anchor the edges are measured in (px towards the body). They start
 #: clear of the broken end (the nanotube's tilted, rough fracture and its chip reach ~50 px
@@ -156,3 +161,152 @@ def silhouette_midline(image, u_px: float, *, side: int, columns_px=AXIS_COLUMNS
     top, bottom = fits
     residual = float(np.sqrt(np.mean(np.concatenate(residuals) ** 2)))
     return AxisMidline(0.5 * (top + bottom), top, bottom, residual, int(u.size))
+
+
+@dataclass(frozen=True)
+class OutlineEnd:
+    """The outline's extreme point towards the body's free end.
+
+    Attributes
+    ----------
+    u_px, v_px : float
+        The extreme point (px): the outline's furthest column towards the free end and the
+        row it is reached at.
+    rows : int
+        Rows the end was found in.
+    """
+
+    u_px: float
+    v_px: float
+    rows: int
+
+
+def outline_end(image, *, side: int, smooth_sigma_px: float = 1.5,
+                min_rows: int = 8) -> OutlineEnd:
+    """The extreme point of the body's outline towards its free end (``−side`` in u).
+
+    Under a turn about the body's own axis the furthest point of the solid along that axis
+    is (to first order) one material point, so its image moves with the anchor but for the
+    small orbit of :class:`EndOrbit`; unlike a texture template it cannot drift. Each row
+    whose profile starts (on the free side) in vacuum and reaches the body gives one
+    crossing of the half-way level (linear sub-pixel interpolation, after smoothing along
+    the rows); the end is the furthest of them. (A parabola fitted round the furthest
+    crossings did worse: on 90 views of the nanotube its frame-to-frame scatter was
+    0.11–0.26 px against 0.09 px for the furthest crossing itself.)
+
+    Parameters
+    ----------
+    image : array_like, shape (H, W)
+        Grey image in [0, 1] showing the body's free end against vacuum.
+    side : {+1, -1}
+        Where the body lies (:func:`body_side`); its free end faces ``−side``.
+    smooth_sigma_px : float
+        Gaussian smoothing along the rows before the crossings are found (px).
+    min_rows : int
+        Fewest rows in which the end must be found.
+
+    Raises
+    ------
+    TrackingError
+        When the end is found in too few rows (it lies outside the window).
+    """
+    image = np.asarray(image, dtype=np.float32)
+    if side not in (1, -1):
+        raise ValueError(f"side must be +1 or -1, got {side!r}.")
+    # along the rows only: smoothing across them would round the end off (a 2-D Gaussian
+    # pulls a convex end's furthest crossing inwards by an amount that depends on its
+    # curvature, which changes with the angle)
+    smooth = (ndimage.gaussian_filter1d(image, smooth_sigma_px, axis=1)
+              if smooth_sigma_px > 0 else image)
+    level = _level(smooth)
+    oriented = smooth if side == 1 else smooth[:, ::-1]  # the free end towards column 0
+    width = oriented.shape[1]
+    rows, depths = [], []
+    for row in range(oriented.shape[0]):
+        profile = oriented[row]
+        if profile[0] > level:  # the row starts inside the body: its end is not in view
+            continue
+        crossing = _crossing(profile, level, rising=True)
+        if crossing is None or crossing > width - 4:
+            continue
+        rows.append(row)
+        depths.append(crossing)
+    if len(rows) < min_rows:
+        raise TrackingError(f"the body's free end shows in only {len(rows)} rows (need "
+                            f"{min_rows}): it has left the scanned window.")
+    best = int(np.argmin(depths))
+    u_end, v_end = float(depths[best]), float(rows[best])
+    if side == -1:
+        u_end = width - 1 - u_end
+    return OutlineEnd(u_end, v_end, len(rows))
+
+
+class EndOrbit:
+    """Offset of the outline's end from the anchor, as a material point turning about f.
+
+    The end (:func:`outline_end`) is a point q (nm, relative to the anchor at the reference
+    angle θ₀); at angle θ it appears at ``Δ(θ) = J₂ R(f, θ − θ₀) q`` px from the anchor (the
+    affine SEM of eq. 8, the rotation of eq. 2; J₂ the Jacobian's image rows). Across the
+    axis the anchor is measured drift-free (the silhouette's midline), so every view's row
+    offset Δv is an observation of q; the column offset at θ₀ (where the anchor is defined)
+    adds the component along the axis. q is the least-squares fit to all of them (a robust
+    refit drops gross outliers), and the anchor's column in any view is the end's column
+    minus the predicted Δu(θ). The prediction needs J and f only through the small tilt
+    between the axis and the image's rows: for NanoNeRF's axis ≈ 2° that is Δu varying by
+    ≈ 4 % of Δv.
+
+    Parameters
+    ----------
+    jacobian_px_per_nm : array_like, shape (2, 3) or (3, 3)
+        J (only its two image rows are used).
+    axis : array_like, shape (3,)
+        The calibrated rotation axis f.
+    reference : (float, float, float)
+        (θ₀ in degrees, Δu₀, Δv₀ in px): the end's offset from the anchor where it is known.
+    """
+
+    def __init__(self, jacobian_px_per_nm, axis, reference) -> None:
+        from semrecon.geometry import normalize_axis
+
+        self.jacobian = np.asarray(jacobian_px_per_nm, dtype=np.float64)[:2]
+        self.axis = normalize_axis(axis, name="axis")
+        self.reference = tuple(float(x) for x in reference)
+        self.observations: dict[float, float] = {}
+        self._q: np.ndarray | None = None
+
+    def _rows(self, angle_deg: float) -> np.ndarray:
+        from semrecon.geometry import rotation_about_axis
+
+        turn = np.deg2rad(angle_deg - self.reference[0])
+        return self.jacobian @ rotation_about_axis(self.axis, turn)
+
+    def add(self, angle_deg: float, dv_px: float) -> None:
+        """An observed row offset Δv (px) of the end from the anchor at ``angle_deg``."""
+        self.observations[round(float(angle_deg), 4)] = float(dv_px)
+        self._q = None
+
+    def offset_nm(self) -> np.ndarray:
+        """q, the end relative to the anchor at θ₀ (nm), fitted to the observations."""
+        if self._q is not None:
+            return self._q
+        angles = [self.reference[0], *self.observations]
+        rows = [self._rows(self.reference[0])[0]] + [self._rows(a)[1] for a in angles]
+        values = [self.reference[1], self.reference[2], *self.observations.values()]
+        system, target = np.array(rows), np.array(values)
+        weight = np.ones(len(values))
+        for _ in range(2):
+            q, *_ = np.linalg.lstsq(system * weight[:, None], target * weight, rcond=None)
+            residual = np.abs(system @ q - target)
+            scale = 1.4826 * np.median(residual[1:]) if residual.size > 3 else np.inf
+            weight = (residual <= max(3.0 * scale, 1.0)).astype(float)
+            weight[:2] = 1.0  # the reference defines the anchor: never dropped
+        self._q = q
+        return q
+
+    def du_px(self, angle_deg: float) -> float:
+        """Predicted column offset Δu (px) of the end from the anchor at ``angle_deg``."""
+        return float(self._rows(angle_deg)[0] @ self.offset_nm())
+
+    def refresh(self) -> None:
+        """Refit on the next prediction (after the observations were changed directly)."""
+        self._q = None
