@@ -33,6 +33,11 @@ rays along the textured cube's edges; checked against a 2-nm brute-force march).
 A hit is still declared only inside the material, and its depth is refined within the
 bracket, so the result is that of plain sphere tracing to far below a pixel; only a sliver
 thinner than the (grown) smallest step along the ray could be stepped over.
+
+Where the specimen bounds its SDF's slope *along a ray* (:func:`segment_trace`; segment
+tracing, Galin et al. 2020), rays march by those directional bounds instead: beside a
+wall seen edge-on the slope along the ray is about the sine of the grazing angle, and a
+step covers the distance to the wall divided by it instead of by 1.
 """
 
 from __future__ import annotations
@@ -41,7 +46,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["MarchReach", "approach", "refine", "sample_points", "trace"]
+__all__ = ["MarchReach", "SegmentFunction", "approach", "refine", "sample_points",
+           "segment_trace", "trace"]
 
 #: Over-relaxation factor ω, and the distance ratio r_k / r_(k−1) above which a ray counts
 #: as converging slowly (beside or along a surface) and uses it.
@@ -62,6 +68,16 @@ _LOOKAHEAD = 8
 
 SdfFunction = Callable[[np.ndarray], np.ndarray]
 
+#: ``(points (n, 3), directions (n, 3), lengths (n,)) -> (sdf (n,), free (n,))``: the SDF
+#: at the points and how far along each direction (µm, ≤ length) no surface lies, from a
+#: bound of the SDF's slope over that segment (``CompositeSpecimen.segment_sdf``).
+SegmentFunction = Callable[[np.ndarray, np.ndarray, np.ndarray],
+                           tuple[np.ndarray, np.ndarray]]
+
+#: Segment tracing: the next segment is this many times the last step (κ of Galin et al.
+#: 2020, Algorithm 1); the first spans the rest of the ray.
+_SEGMENT_GROWTH = 2.0
+
 #: Per-ray reach of neighbouring rays: δ(s) = offset + slope · s (µm) is how far a ray that
 #: starts no earlier strays from this one at distance s along it.
 MarchReach = tuple[np.ndarray, float]
@@ -76,6 +92,94 @@ def sample_points(base: np.ndarray, dirs: np.ndarray, s: np.ndarray) -> np.ndarr
 
 def _evaluate(sdf: SdfFunction, base, dirs, s) -> np.ndarray:
     return np.asarray(sdf(sample_points(base, dirs, s)), dtype=np.float64)
+
+
+def segment_trace(segment: SegmentFunction, base: np.ndarray, dirs: np.ndarray,
+                  length: np.ndarray, *, tolerance: float, max_steps: int):
+    """Trace rays by segment tracing (Galin et al. 2020, Algorithm 1) until they enter the
+    material.
+
+    Each step asks ``segment`` for the SDF and the free distance along the ray over a
+    segment of length Δ (the next Δ is κ times the last step; the first spans the rest of
+    the ray). The step is that free distance, but at least ``tolerance`` — the sliver a
+    plain sphere tracer's smallest step may pass over too — and, where the SDF falls, up to
+    the secant's predicted root plus half a tolerance, capped one tolerance beyond the
+    certified distance (as :func:`trace`'s secant steps). A ray stops at its first sample
+    inside the material; the last outside and the first inside sample bracket the surface.
+
+    Parameters
+    ----------
+    segment : callable
+        See :data:`SegmentFunction` (float32 points and directions, as the SDFs get).
+    base, dirs : ndarray, shape (3, N)
+    length : ndarray, shape (N,)
+        Segment length (µm); rays with length ≤ 0 are not marched.
+
+    Returns
+    -------
+    s, hit, bracket, bracket_sdf, evaluations
+        As :func:`trace`.
+    pending : ndarray of bool, shape (N,)
+        Rays still marching after ``max_steps`` (``s``: their last sample, certified).
+    """
+    count = length.size
+    s_out = np.zeros(count)
+    hit = np.zeros(count, dtype=bool)
+    bracket = np.zeros((count, 2))
+    bracket_sdf = np.zeros((count, 2))
+    pending = np.zeros(count, dtype=bool)
+    index = np.flatnonzero(length > 0)
+    # One float32 array holds every ray's state, so that dropping finished rays is one
+    # call: rows base (3), direction (3), limit, s, s_prev, v_prev (the SDF at s_prev) and
+    # span Δ. float32 resolves 4 pm at the 40 µm a ray crosses a box, and the SDF sees
+    # float32 points anyway (module docstring).
+    state = np.empty((11, index.size), dtype=np.float32)
+    state[0:3], state[3:6], state[6] = base[:, index], dirs[:, index], length[index]
+    state[7:9] = 0.0
+    state[10] = length[index]
+    evaluations = 0
+    for step_index in range(max_steps):
+        if index.size == 0:
+            break
+        b, d, limit, s, s_prev, v_prev, span = (state[0:3], state[3:6], state[6], state[7],
+                                                state[8], state[9], state[10])
+        points = d * s
+        points += b
+        v, free = segment(points.T, d.T, span)
+        evaluations += index.size
+        v, free = np.asarray(v, dtype=np.float32), np.asarray(free, dtype=np.float32)
+        inside = v <= 0
+        if inside.any():
+            entered = index[inside]
+            s_in, v_in = s[inside].astype(np.float64), v[inside].astype(np.float64)
+            # inside at the very start: the box face is the surface
+            s_low = s_in if step_index == 0 else s_prev[inside].astype(np.float64)
+            v_low = v_in if step_index == 0 else v_prev[inside].astype(np.float64)
+            weight = 0.0 if step_index == 0 else v_low / (v_low - v_in)
+            hit[entered] = True
+            s_out[entered] = s_low + weight * (s_in - s_low)
+            bracket[entered, 0], bracket[entered, 1] = s_low, s_in
+            bracket_sdf[entered, 0], bracket_sdf[entered, 1] = v_low, v_in
+        step = np.maximum(free, np.float32(tolerance))
+        if step_index > 0:
+            falling = v < v_prev
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                root = (s - s_prev) * v / (v_prev - v)
+            secant = np.minimum(root + np.float32(0.5 * tolerance),
+                                free + np.float32(tolerance))
+            step = np.where(falling, np.maximum(step, secant), step)
+        ahead = s + step
+        leave = ahead >= limit
+        leave &= ~inside
+        s_out[index[leave]] = ahead[leave]
+        state[8], state[9], state[7], state[10] = s, v, ahead, np.float32(_SEGMENT_GROWTH) * step
+        keep = ~(inside | leave)
+        if not keep.all():
+            kept = np.flatnonzero(keep)
+            index, state = index[kept], state.take(kept, axis=1)
+    s_out[index] = state[7]
+    pending[index] = True
+    return s_out, hit, bracket, bracket_sdf, evaluations, pending
 
 
 def approach(bound: SdfFunction, base: np.ndarray, dirs: np.ndarray, length: np.ndarray, *,

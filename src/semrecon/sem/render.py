@@ -17,7 +17,10 @@ Accelerations, none of which changes the result:
 * every primary ray also reports how far its own spheres, shrunk by half a pixel, leave
   space empty: where the sub-pixel rays of pixel-area integration may start;
 * active-ray compaction: each step evaluates the SDF only on rays still marching;
-* rays that crawl beside walls finish with several certified samples per SDF call.
+* rays that crawl beside walls finish with several certified samples per SDF call;
+* where the specimen bounds its slope along rays, rays march by segment tracing instead
+  (:func:`semrecon.sem.marching.segment_trace`): beside walls seen edge-on, steps grow by
+  the inverse sine of the grazing angle.
 """
 
 from __future__ import annotations
@@ -49,6 +52,11 @@ SdfFunction = Callable[[np.ndarray], np.ndarray]
 #: (1e-4 px by default), after at most _REFINE_ITERATIONS.
 _REFINE_PRECISION = 2e-3
 _REFINE_ITERATIONS = 4
+
+#: Segment tracing's steps per ray; rays still marching then (crawling beside a surface
+#: within the texture's reach) go on with :func:`semrecon.sem.marching.trace`, whose
+#: batched samples cost less per step once few rays are left.
+_SEGMENT_STEPS = 96
 
 
 @dataclass(frozen=True)
@@ -282,6 +290,7 @@ def trace_primary_rays(
     bound_lipschitz: float = 1.0,
     start_nm: np.ndarray | None = None,
     cone_reach: tuple[float, float] = (0.0, 0.0),
+    segment_sdf: marching.SegmentFunction | None = None,
 ) -> SurfaceHits:
     """First intersection of a grid of rays with the surface ``sdf = 0`` inside a box.
 
@@ -313,6 +322,11 @@ def trace_primary_rays(
     cone_reach : (float, float)
         Widen the cones by (nm, direction difference) so that the returned
         ``safe_start_nm`` also holds for rays that far from the grid's.
+    segment_sdf : callable, optional
+        ``sdf`` with a free distance along each ray from directional bounds
+        (:data:`semrecon.sem.marching.SegmentFunction`): rays advance by segment tracing
+        (:func:`semrecon.sem.marching.segment_trace`) instead of the bound's approach and
+        plain sphere tracing; ``safe_start_nm`` then holds the cones' starts alone.
 
     Returns
     -------
@@ -352,7 +366,9 @@ def trace_primary_rays(
     if safe_start is not None and (cone_reach[0] > 0 or cone_reach[1] > 0):
         reach = ((cone_reach[0] + cone_reach[1] * begin) / NM_PER_UM, float(cone_reach[1]))
     own_safe = None
-    if bound_sdf is not None:
+    if segment_sdf is not None:  # directional steps beat the bound's; no own_safe then
+        reach = None
+    if bound_sdf is not None and segment_sdf is None:
         ahead, spent, own_safe = marching.approach(
             bound_sdf, base_rows, dirs_rows, length_um, tolerance=tolerance_um,
             lipschitz=bound_lipschitz, max_steps=max_steps, reach=reach)
@@ -364,10 +380,28 @@ def trace_primary_rays(
         if own_safe is not None:
             own_safe = (begin - ahead * NM_PER_UM) + own_safe * NM_PER_UM
         reach = None
-    s, hit, bracket, bracket_sdf, spent, traced_safe = marching.trace(
-        sdf, base_rows, dirs_rows, length_um, tolerance=tolerance_um, lipschitz=lipschitz,
-        max_steps=max_steps, reach=reach)
-    evaluations += spent
+    traced_safe = None
+    if segment_sdf is not None:
+        s, hit, bracket, bracket_sdf, spent, pending = marching.segment_trace(
+            segment_sdf, base_rows, dirs_rows, length_um, tolerance=tolerance_um,
+            max_steps=min(max_steps, _SEGMENT_STEPS))
+        evaluations += spent
+        if pending.any():  # long crawlers: on with plain marching (batched samples)
+            rest = np.flatnonzero(pending)
+            more = marching.trace(
+                sdf, base_rows[:, rest] + s[rest] * dirs_rows[:, rest], dirs_rows[:, rest],
+                length_um[rest] - s[rest], tolerance=tolerance_um, lipschitz=lipschitz,
+                max_steps=max_steps)
+            s[rest] += more[0]
+            hit[rest] = more[1]
+            bracket[rest] = more[2] + s[rest, None] - more[0][:, None]
+            bracket_sdf[rest] = more[3]
+            evaluations += more[4]
+    else:
+        s, hit, bracket, bracket_sdf, spent, traced_safe = marching.trace(
+            sdf, base_rows, dirs_rows, length_um, tolerance=tolerance_um,
+            lipschitz=lipschitz, max_steps=max_steps, reach=reach)
+        evaluations += spent
     if traced_safe is not None:
         own_safe = begin + traced_safe * NM_PER_UM
     if own_safe is not None:

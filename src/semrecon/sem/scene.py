@@ -18,6 +18,7 @@ Speed without changing the answer where it matters:
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +26,7 @@ import numpy as np
 from semrecon.core.records import Camera, Pose
 from semrecon.core.units import NM_PER_UM
 from semrecon.geometry import generate_rays
+from semrecon.sem import marching
 from semrecon.sem.imaging import (
     SurfaceSample,
     detector_direction_world,
@@ -35,7 +37,8 @@ from semrecon.sem.settings import SemSettings
 from semrecon.sem.specimens.base import Specimen
 from semrecon.sem.threads import map_in_bands, render_threads
 
-__all__ = ["SDF_CHUNK", "ShadedRays", "ViewScene", "float32_sdf"]
+__all__ = ["SDF_CHUNK", "ShadedRays", "ViewScene", "float32_sdf", "float32_segment_sdf",
+           "segment_tracing_enabled"]
 
 #: Substrate planes are traced analytically but shade like the specimen; their shadow
 #: rays need a box, which reaches this far below the plane (µm).
@@ -73,6 +76,33 @@ def float32_sdf(sdf: SdfFunction) -> SdfFunction:
         return result
 
     return wrapped
+
+
+def float32_segment_sdf(segment) -> marching.SegmentFunction:
+    """Wrap a specimen's ``segment_sdf`` like :func:`float32_sdf`: float32 points and
+    directions in cache-sized chunks (results float32, as the tracer keeps them)."""
+
+    def wrapped(points_um, directions, length_um):
+        points = np.asarray(points_um, dtype=np.float32)
+        directions = np.asarray(directions, dtype=np.float32)
+        length = np.asarray(length_um, dtype=np.float32)
+        if len(points) <= SDF_CHUNK:
+            return segment(points, directions, length)
+        values = np.empty(len(points), dtype=np.float32)
+        free = np.empty(len(points), dtype=np.float32)
+        for start in range(0, len(points), SDF_CHUNK):
+            chunk = slice(start, start + SDF_CHUNK)
+            values[chunk], free[chunk] = segment(points[chunk], directions[chunk],
+                                                 length[chunk])
+        return values, free
+
+    return wrapped
+
+
+def segment_tracing_enabled() -> bool:
+    """Segment tracing where a specimen offers it, unless ``SEMRECON_SEGMENT_TRACING=0``
+    (plain sphere tracing, for comparison)."""
+    return os.environ.get("SEMRECON_SEGMENT_TRACING", "1") != "0"
 
 
 def _with_substrate(sdf: SdfFunction, substrate_z_um: float | None) -> SdfFunction:
@@ -147,6 +177,10 @@ class ViewScene:
         self.bounds_um = np.asarray(specimen.bounds_um, dtype=np.float64)
         self.lipschitz = float(specimen.lipschitz)
         self.trace_sdf = float32_sdf(specimen.sdf)
+        # Directional bounds along rays, where the specimen has them (segment tracing).
+        self.segment_sdf = (float32_segment_sdf(specimen.segment_sdf)
+                            if getattr(specimen, "segment_tracing", False)
+                            and segment_tracing_enabled() else None)
         shape = getattr(specimen, "shape_sdf", None)
         smooth = float32_sdf(shape) if callable(shape) else self.trace_sdf
         self.substrate_z = None
@@ -250,7 +284,7 @@ class ViewScene:
             self.bounds_um * NM_PER_UM, tolerance_um=self.tolerance_um,
             lipschitz=self.lipschitz, max_steps=settings.max_steps, tile=tile,
             bound_sdf=self.bound_sdf, bound_lipschitz=self.shading_lipschitz,
-            start_nm=start_nm, cone_reach=self.cone_reach)
+            start_nm=start_nm, cone_reach=self.cone_reach, segment_sdf=self.segment_sdf)
         on_specimen = hits.hit.copy()
         normals = np.full((len(on_specimen), 3), np.nan)
         points = hits.points_um.copy()

@@ -204,9 +204,12 @@ class CompositeSpecimen(Specimen):
 
     def _sdf_block(self, points: np.ndarray) -> np.ndarray:
         x, y, z = points[:, 0], points[:, 1], points[:, 2]
-        parts = self.part_sdfs(x, y, z)
+        return self._textured_parts(x, y, z, self.part_sdfs(x, y, z))[0]
+
+    def _textured_parts(self, x, y, z, parts: list[np.ndarray]):
+        """The textured SDF (min over the parts) and each part's textured distance T_i."""
         if not self._textured:
-            return union(*parts).astype(x.dtype, copy=False)
+            return union(*parts).astype(x.dtype, copy=False), parts
         distances = [np.abs(d) for d in parts]
         near = distances[0] < self._band_end
         for distance in distances[1:]:
@@ -217,17 +220,123 @@ class CompositeSpecimen(Specimen):
             noise[index] = self._noise(x[index], y[index], z[index])
         result = None
         dtype = x.dtype.type
+        textured_parts = []
         for d, distance, amplitude, margin in zip(parts, distances, self._amplitudes,
                                                   self._margins, strict=True):
             if amplitude > 0:
-                fade = np.clip((distance - dtype(self._band_start)) * dtype(1 / self._band_width),
-                               0, 1)
+                fade = np.minimum(np.maximum((distance - dtype(self._band_start))
+                                             * dtype(1 / self._band_width), 0), 1)
                 textured = d + (1 - fade) * (noise * dtype(amplitude))
                 textured -= fade * np.copysign(dtype(margin), d)
             else:
                 textured = d
+            textured_parts.append(textured)
             result = textured if result is None else np.minimum(result, textured)
-        return result.astype(x.dtype, copy=False)
+        return result.astype(x.dtype, copy=False), textured_parts
+
+    # -- segment tracing ------------------------------------------------------------------
+
+    def part_segment_lipschitz(self, x, y, z, ux, uy, uz, length) -> list[np.ndarray] | None:
+        """Bounds of |∇d_i·u| of each untextured part along segments, or None.
+
+        For segments from the points (columns x, y, z, µm) along unit directions (ux, uy,
+        uz) over ``length`` (µm): per part an array (N,) no smaller than |∇d_i · u| at any
+        point of the segment outside the textured solid (where every part's textured
+        distance is ≥ 0: the points a tracer passes before the first crossing; they lie
+        no deeper than the texture's reach inside any untextured part). A part may give
+        its Lipschitz bound where it knows no better.
+        ``None`` (the default): no directional bounds, :meth:`segment_sdf` is not offered.
+        """
+        return None
+
+    @property
+    def segment_tracing(self) -> bool:
+        """Whether :meth:`segment_sdf` has directional bounds (a subclass implements
+        :meth:`part_segment_lipschitz`)."""
+        return type(self).part_segment_lipschitz is not CompositeSpecimen.part_segment_lipschitz
+
+    def segment_sdf(self, points_um: np.ndarray, directions: np.ndarray,
+                    length_um: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Textured SDF and a certified free distance along each ray (segment tracing).
+
+        Segment tracing (Galin et al. 2020, "Segment Tracing Using Local Lipschitz Bounds",
+        eq. 5): if |dT/ds| ≤ λ on the segment [p, p + Δ·u], no surface lies within
+        min(T(p)/λ, Δ) of p along u. Here, for each part i with untextured distance d_i,
+        directional bound λ_d,i = :meth:`part_segment_lipschitz` and texture amplitude a_i,
+        reach m_i and fade width W (module docstring),
+
+            |dT_i/ds| ≤ λ_d,i · (1 + 2 m_i / W) + a_i · Σ_k |u_k| G_k = λ_i
+
+        with G_k the noise's per-axis gradient bounds over the cells the segment may cross
+        (:meth:`PeriodicNoise.local_axis_gradient_bounds`), and the free distance is
+        min(Δ, min_i max(T_i, 0) / λ_i) — or, where it is larger, (d_i − m_i) / λ_d,i, as
+        T_i ≥ d_i − m_i. Were there a crossing s_r below it, the segment up to s_r would
+        lie outside the solid, where the λ_i hold, so the part crossing there would have
+        T_i(s_r) ≥ T_i(0) − λ_i·s_r > 0: a contradiction. Beside a wall seen edge-on λ_d
+        is the sine of the angle between ray and wall, far below the isotropic bound
+        :attr:`lipschitz`.
+
+        Parameters
+        ----------
+        points_um : ndarray, shape (N, 3)
+        directions : ndarray, shape (N, 3)
+            Unit directions (float32 or float64, as the points).
+        length_um : ndarray, shape (N,)
+            Δ: segment length (µm) over which the bounds are taken.
+
+        Returns
+        -------
+        values : ndarray, shape (N,)
+            :meth:`sdf` at the points (the same numbers).
+        free : ndarray, shape (N,)
+            Distance along each direction (µm, ≤ Δ) with no surface.
+        """
+        if not self.segment_tracing:
+            raise NotImplementedError(f"{type(self).__name__} has no directional bounds "
+                                      "(part_segment_lipschitz).")
+        points = as_points(points_um)
+        directions = np.asarray(directions, dtype=points.dtype)
+        length = np.asarray(length_um, dtype=points.dtype)
+        finite = np.isfinite(points[:, 0] + points[:, 1] + points[:, 2])
+        if not finite.all():  # as :func:`_in_blocks`: NaN value, nothing free
+            points = np.where(finite[:, None], points, 0).astype(points.dtype)
+        values = np.empty(len(points), dtype=points.dtype)
+        free = np.empty(len(points), dtype=points.dtype)
+        for start in range(0, len(points), BLOCK_POINTS):
+            block = slice(start, start + BLOCK_POINTS)
+            values[block], free[block] = self._segment_block(points[block], directions[block],
+                                                             length[block])
+        values[~finite] = np.nan
+        free[~finite] = 0
+        return values, free
+
+    def _segment_block(self, points, directions, length):
+        x, y, z = points[:, 0], points[:, 1], points[:, 2]
+        ux, uy, uz = directions[:, 0], directions[:, 1], directions[:, 2]
+        untextured = self.part_sdfs(x, y, z)
+        values, parts = self._textured_parts(x, y, z, untextured)
+        bounds = self.part_segment_lipschitz(x, y, z, ux, uy, uz, length)
+        dtype = x.dtype.type
+        texture = None
+        if self._textured:
+            along = [np.abs(ux), np.abs(uy), np.abs(uz)]
+            gx, gy, gz = self._noise.local_axis_gradient_bounds(
+                x, y, z, [length * component for component in along])
+            texture = along[0] * gx + along[1] * gy + along[2] * gz
+        free = length.copy()
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for index, (part, d, bound) in enumerate(zip(parts, untextured, bounds,
+                                                         strict=True)):
+                reach = np.maximum(part, 0) / bound
+                if texture is not None and self._amplitudes[index] > 0:
+                    margin = self._margins[index]
+                    stretch = dtype(1.0 + 2.0 * margin / self._band_width)
+                    slope = bound * stretch + texture * dtype(self._amplitudes[index])
+                    # T_i ≥ d_i − m_i: beyond the texture's reach the shape alone decides
+                    reach = np.maximum(np.maximum(part, 0) / slope,
+                                       np.maximum(d - dtype(margin), 0) / bound)
+                free = np.minimum(free, np.where(np.isnan(reach), 0, reach))
+        return values, free
 
     # -- material ---------------------------------------------------------------------------
 

@@ -138,6 +138,46 @@ class NanotubeSpecimen(CompositeSpecimen):
             solid = np.maximum(solid, -sphere(x, y, z, (cx, cy, cz), r))
         return [solid]
 
+    def part_segment_lipschitz(self, x, y, z, ux, uy, uz, length):
+        """Bound of |∇d·u| along segments (segment tracing; see the composite's docstring).
+
+        The tube is the intersection (max) of the wall |ρ − ρ_mid| − w/2 (ρ the distance to
+        the y axis), the far end y − length, the fracture's half-space and the chip's
+        complement; along a segment, |∇d·u| is at most the largest bound of the components
+        that may be the maximum there. The wall's gradient is ±ρ̂ (in the xz plane), and
+        |ρ̂·u| is largest at an end of the segment (the angle between the radius and a line
+        changes monotonically along it), so the wall gives max over both ends of
+        |q·u_xz| / |q| (q = (x, z)). The other components matter only where they may be the
+        maximum at a point outside the textured solid (d > −m, m the texture's reach): the
+        fracture (slope ≤ √(1 + (tan tilt + max|∇h|)²) · its scale, but ≥ |u_y|) only for
+        y < g_high + m, the far end (|u_y|) only for y > length − m, the chip (1) only
+        within its radius + m of its centre.
+        """
+        dtype = x.dtype.type
+        reach = dtype(self._margins[0] if self._textured else 0.0)
+        end_x, end_y, end_z = x + length * ux, y + length * uy, z + length * uz
+        lateral = np.sqrt(ux * ux + uz * uz)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            start = np.abs(x * ux + z * uz) / np.sqrt(x * x + z * z)
+            end = np.abs(end_x * ux + end_z * uz) / np.sqrt(end_x * end_x + end_z * end_z)
+        bound = np.where(np.isfinite(start) & np.isfinite(end), np.maximum(start, end),
+                         lateral)
+        y_low, y_high = np.minimum(y, end_y), np.maximum(y, end_y)
+        cut_slope = dtype(self._cut_scale * (self._tilt + (
+            self._fracture.slope_bound if self._fracture is not None else 0.0)))
+        cut = np.maximum(cut_slope * lateral + dtype(self._cut_scale) * np.abs(uy), np.abs(uy))
+        bound = np.where(y_low < dtype(self._g_high) + reach, np.maximum(bound, cut), bound)
+        bound = np.where(y_high > dtype(self.length_um) - reach,
+                         np.maximum(bound, np.abs(uy)), bound)
+        if self._chip is not None:
+            cx, cy, cz, radius = (dtype(v) for v in self._chip)
+            # distance from the chip's centre to the segment
+            along = np.clip((cx - x) * ux + (cy - y) * uy + (cz - z) * uz, 0, length)
+            px, py, pz = x + along * ux - cx, y + along * uy - cy, z + along * uz - cz
+            near = px * px + py * py + pz * pz <= (radius + reach) ** 2
+            bound = np.where(near, dtype(1), bound)
+        return [np.minimum(bound, 1)]
+
     def _cut_sdf(self, x, y, z):
         """SDF of the half-space y ≥ g(x, z) beyond the fracture: (g − y)/√(1 + max|∇g|²).
 

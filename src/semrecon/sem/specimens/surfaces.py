@@ -106,17 +106,75 @@ class PillarsSpecimen(CompositeSpecimen):
     def part_sdfs(self, x, y, z):
         # Limited domain repetition: fold each point into its nearest pillar's cell (exact,
         # the pillars being identical and mirror-symmetric about their cells' walls).
-        pitch = self.pitch_um
-        local = []
-        for column, count in ((x, self.columns), (y, self.rows)):
-            centre = 0.5 * (count - 1)
-            cell = np.clip(np.round(column * (1.0 / pitch) + centre), 0, count - 1)
-            local.append(column - (cell - centre) * pitch)
-        radial = np.sqrt(local[0] * local[0] + local[1] * local[1])
+        _, local_x, _, local_y = self._cells(x, y)
+        radial = np.sqrt(local_x * local_x + local_y * local_y)
         foot, top, height, rounding = self._cone
         pillars = capped_cone(radial, z, -1.0, height - rounding, foot - rounding,
                               top - rounding) - rounding
         return [pillars, _substrate(x, y, z, *self._half, self._thickness)]
+
+    def _cells(self, x, y):
+        """Cell indices (column, row) and the point's offset from its cell's centre."""
+        pitch = self.pitch_um
+        result = []
+        for column, count in ((x, self.columns), (y, self.rows)):
+            centre = 0.5 * (count - 1)
+            cell = np.minimum(np.maximum(np.round(column * (1.0 / pitch) + centre), 0),
+                              count - 1)
+            result += [cell, column - (cell - centre) * pitch]
+        return result
+
+    def part_segment_lipschitz(self, x, y, z, ux, uy, uz, length):
+        """|∇d·u| bounds along segments beside the pillars' walls, else 1 (segment tracing).
+
+        A pillar is a frustum ("core": foot radius r₀ at z₀ = −1 µm, top radius r₁ at z₁)
+        grown by the rounding, so outside the core its distance's gradient g is the unit
+        vector from the nearest core point, and |∇d·u| ≤ |u_xy| + |g_z|·|u_z| (g_ρ ≤ 1).
+        In the (ρ, z) half-plane, with k the unit vector up the side (k_ρ ≤ 0) and
+        q = (ρ − r₀)·k_ρ + (z − z₀)·k_z: where q ≥ 0 and ρ > r₁ the nearest core point is
+        on the side (g_z = −k_ρ = sin taper) or the top corner (g_z = (z − z₁)/|p − corner|
+        ≤ (z − z₁)/(ρ − r₁)), so |g_z| ≤ max(|k_ρ|, (z − z₁)⁺/(ρ − r₁)): about sin(taper)
+        for the near-vertical rays that graze the walls. A segment qualifies when both ends
+        lie in one cell of the array (a cell is convex, and inside it the nearest pillar is
+        the cell's own, :meth:`part_sdfs`), and the bound is taken over the segment's
+        ranges of ρ (from its distance to the axis up to the larger end; q falls with ρ)
+        and z (q rises with z). It must hold only outside the textured solid, where a
+        point is more than rounding − texture reach (≈ 0.9 µm) from the core — which
+        excludes points inside the core (the textured solid's outside starts only 0.9 µm
+        beyond it). Without rounding beyond that reach no directional bound is given. The
+        substrate's box keeps its bound 1.
+        """
+        ones = np.ones_like(x)
+        foot, top, height, rounding = self._cone
+        reach = self._margins[0] if self._textured else 0.0
+        if rounding <= reach:
+            return [ones, ones]
+        end_x, end_y, end_z = x + length * ux, y + length * uy, z + length * uz
+        column0, lx0, row0, ly0 = self._cells(x, y)
+        column1, lx1, row1, ly1 = self._cells(end_x, end_y)
+        same = (column0 == column1) & (row0 == row1)
+        rho_max = np.sqrt(np.maximum(lx0 * lx0 + ly0 * ly0, lx1 * lx1 + ly1 * ly1))
+        # distance of the (horizontal projection of the) segment to the axis
+        dx, dy = lx1 - lx0, ly1 - ly0
+        span2 = dx * dx + dy * dy
+        with np.errstate(divide="ignore", invalid="ignore"):
+            along = np.minimum(np.maximum(-(lx0 * dx + ly0 * dy) / span2, 0), 1)
+        along = np.where(span2 > 0, along, 0)
+        cx, cy = lx0 + along * dx, ly0 + along * dy
+        rho_min = np.sqrt(cx * cx + cy * cy)
+        r0, z0, r1, z1 = foot - rounding, -1.0, top - rounding, height - rounding
+        side = float(np.hypot(r1 - r0, z1 - z0))
+        k_rho, k_z = (r1 - r0) / side, (z1 - z0) / side
+        dtype = x.dtype.type
+        z_low, z_high = np.minimum(z, end_z), np.maximum(z, end_z)
+        q_low = (rho_max - dtype(r0)) * dtype(k_rho) + (z_low - dtype(z0)) * dtype(k_z)
+        clear = rho_min - dtype(r1)
+        beside = same & (q_low >= 0) & (clear > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            corner = np.maximum(z_high - dtype(z1), 0) / clear
+        g_z = np.minimum(np.maximum(corner, dtype(abs(k_rho))), 1)
+        slope = np.sqrt(ux * ux + uy * uy) + np.abs(uz) * g_z
+        return [np.where(beside, np.minimum(slope, 1), dtype(1)), ones]
 
     def shape_bounds(self):
         hx, hy = self._half

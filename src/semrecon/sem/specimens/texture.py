@@ -23,6 +23,7 @@ __all__ = [
     "hash64",
     "hash_uniform",
     "speck_pattern",
+    "trilinear_axis_gradient_bounds",
     "trilinear_gradient_bound",
 ]
 
@@ -90,6 +91,38 @@ def trilinear_gradient_bound(values: np.ndarray, spacing_um) -> float:
     return float(np.sqrt(bounds[0] ** 2 + bounds[1] ** 2 + bounds[2] ** 2).max())
 
 
+def trilinear_axis_gradient_bounds(values: np.ndarray, spacing_um) -> np.ndarray:
+    """Upper bounds (3,) of |∂f/∂x_k| of the trilinear interpolant of a 3-D grid (1/µm).
+
+    Inside a cell, ∂f/∂x_k is a bilinear blend (weights ≥ 0, summing to 1) of the cell's
+    four edge differences along k divided by the spacing, so it never exceeds the largest
+    |edge difference| / h_k of the grid. Along a unit direction u, |∇f·u| ≤ Σ_k |u_k|·G_k:
+    the directional bound of segment tracing (Galin et al. 2020, Sec. 4).
+    """
+    return np.array([float(np.abs(np.diff(values, axis=axis)).max()) / float(spacing)
+                     for axis, spacing in enumerate(spacing_um)])
+
+
+def _local_slope_tables(values: np.ndarray, cell_um: tuple[float, float, float],
+                        reach: int) -> tuple[np.ndarray, ...]:
+    """Per axis, the largest |∂n/∂x_k| bound of the cells within ``reach`` cells of each
+    cell (periodic), flattened in (x, y, z) order, float32."""
+    from scipy.ndimage import maximum_filter
+
+    size = values.shape[0] - 1
+    tables = []
+    for axis, cell in enumerate(cell_um):
+        edges = np.abs(np.diff(values, axis=axis)) / cell
+        # a cell's four edges along `axis`: neighbours along the two other axes
+        for other in (a for a in range(3) if a != axis):
+            edges = np.maximum(np.take(edges, range(edges.shape[other] - 1), axis=other),
+                               np.take(edges, range(1, edges.shape[other]), axis=other))
+        cells = edges[:size, :size, :size]
+        window = maximum_filter(cells, size=2 * reach + 1, mode="wrap")
+        tables.append(np.ascontiguousarray(window, dtype=np.float32).ravel())
+    return tuple(tables)
+
+
 class PeriodicNoise:
     """A smooth random field n(p) of unit RMS, Gaussian-correlated, periodic on a grid.
 
@@ -110,6 +143,9 @@ class PeriodicNoise:
         Exact maximum of |n| (the trilinear interpolant never exceeds its grid values).
     gradient_bound : float
         Upper bound of |∇n| (1/µm).
+    axis_gradient_bounds : ndarray, shape (3,)
+        Upper bounds G_k of |∂n/∂x_k| (1/µm), so that |∇n·u| ≤ Σ_k |u_k|·G_k along a unit
+        direction u (:func:`trilinear_axis_gradient_bounds`).
     period_um : ndarray, shape (3,)
     """
 
@@ -126,6 +162,39 @@ class PeriodicNoise:
             int(seed), size, tuple(float(c) for c in cell),
             tuple(float(c) for c in correlation))
         self._flat = self._values.ravel()
+        self.axis_gradient_bounds = trilinear_axis_gradient_bounds(self._values, cell)
+        self._local = None  # per-cell slope bounds, built on first use
+
+    #: :meth:`local_axis_gradient_bounds` covers segments reaching this many cells.
+    LOCAL_REACH_CELLS = 2
+
+    def local_axis_gradient_bounds(self, x, y, z, extent):
+        """Bounds (3 arrays, 1/µm) of |∂n/∂x_k| over segments from the points (columns x, y,
+        z, µm) that reach no further than ``extent`` (3 arrays, µm) along each axis.
+
+        Each cell's bound is its largest |edge difference| / h_k along k (as
+        :func:`trilinear_axis_gradient_bounds`, cell by cell), taken as a maximum over the
+        (2R + 1)³ cells around it (R = :attr:`LOCAL_REACH_CELLS`): a segment whose extent
+        along each axis is at most R cells never leaves them. Longer segments get the
+        global :attr:`axis_gradient_bounds`.
+        """
+        if self._local is None:
+            self._local = _local_slope_tables(self._values, tuple(float(c) for c in self.cell_um),
+                                              self.LOCAL_REACH_CELLS)
+        dtype = x.dtype if x.dtype in (np.float32, np.float64) else np.float64
+        mask = self.size - 1
+        index = None
+        for column, cell in zip((x, y, z), self.cell_um, strict=True):
+            cell_index = np.floor(column * dtype.type(1.0 / cell)).astype(np.int32)
+            cell_index &= mask
+            index = cell_index if index is None else index * self.size + cell_index
+        result = []
+        for table, cell, reach, overall in zip(self._local, self.cell_um, extent,
+                                               self.axis_gradient_bounds, strict=True):
+            local = np.take(table, index)
+            short = reach <= dtype.type((self.LOCAL_REACH_CELLS - 0.01) * cell)  # rounding
+            result.append(np.where(short, local, dtype.type(overall)))
+        return result
 
     def __call__(self, x, y, z) -> np.ndarray:
         """Trilinear sample at the points (columns x, y, z in µm); dtype follows ``x``."""

@@ -1,0 +1,150 @@
+"""Segment tracing (Galin et al. 2020): directional bounds along rays, and the surfaces found
+with them against plain sphere tracing and analytic answers."""
+
+import numpy as np
+import pytest
+
+from semrecon.core import CentralCamera
+from semrecon.geometry import generate_rays, linear_series_pose, project_points
+from semrecon.sem import SemSettings, render_view
+from semrecon.sem.render import trace_primary_rays
+from semrecon.sem.scene import float32_sdf, float32_segment_sdf
+from semrecon.sem.specimens import get_specimen
+from semrecon.sem.specimens.texture import PeriodicNoise
+from tests.sem.test_render import _brute_force_depth
+
+QUIET = SemSettings(frames=1, amplifier_sigma=0.0, blur_sigma_px=0.0)
+
+
+def test_axis_gradient_bounds_hold_for_the_trilinear_noise():
+    """|∂n/∂x_k| of the interpolated field never exceeds G_k (finite differences along each
+    axis at random points), and the G_k are no looser than the isotropic bound allows."""
+    noise = PeriodicNoise(3, (1.0, 6.0, 1.0))
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-20, 20, size=(20000, 3))
+    h = 1e-4
+    for axis in range(3):
+        step = np.zeros(3)
+        step[axis] = h
+        ahead, behind = points + step, points - step
+        slope = np.abs(noise(*ahead.T) - noise(*behind.T)) / (2 * h)
+        assert slope.max() <= noise.axis_gradient_bounds[axis] * (1 + 1e-6)
+        assert slope.max() > 0.5 * noise.axis_gradient_bounds[axis]  # the bound is tight
+    assert np.linalg.norm(noise.axis_gradient_bounds) >= noise.gradient_bound * (1 - 1e-9)
+    assert noise.axis_gradient_bounds[1] < 0.3 * noise.axis_gradient_bounds[0]  # along y: long
+    # local bounds over the cells a short segment may cross: hold all along it, tighter
+    reach = noise.LOCAL_REACH_CELLS * noise.cell_um
+    direction = rng.normal(size=(len(points), 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    length = np.min(reach / np.maximum(np.abs(direction), 1e-9), axis=1) * rng.uniform(
+        0, 1, len(points))
+    local = noise.local_axis_gradient_bounds(*points.T, list((length[:, None]
+                                                              * np.abs(direction)).T))
+    for axis in range(3):
+        step = np.zeros(3)
+        step[axis] = h
+        worst = np.zeros(len(points))
+        for fraction in np.linspace(0, 1, 9):
+            at = points + (fraction * length)[:, None] * direction
+            slope = np.abs(noise(*(at + step).T) - noise(*(at - step).T)) / (2 * h)
+            worst = np.maximum(worst, slope)
+        assert np.all(worst <= local[axis] * (1 + 1e-5) + 1e-6)
+        assert np.median(local[axis]) < 0.7 * noise.axis_gradient_bounds[axis]
+
+
+def _segments_beside_walls(name: str, rng, count: int):
+    """Rays that graze the specimen's walls: near-vertical beside the pillars, across the
+    nanotube near its silhouette (perpendicular to its axis y)."""
+    if name == "pillars":
+        angle = rng.uniform(0, 2 * np.pi, count)
+        rho = rng.uniform(5.9, 6.6, count)
+        centre = np.array([0.0, -16.0])  # a pillar of the default 5 × 4 array
+        start = np.stack([centre[0] + rho * np.cos(angle), centre[1] + rho * np.sin(angle),
+                          rng.uniform(0.5, 20.5, count)], axis=1)
+        direction = np.stack([rng.normal(0, 0.01, count), rng.normal(0, 0.01, count),
+                              -np.ones(count)], axis=1)
+    else:
+        angle = rng.uniform(0, 2 * np.pi, count)
+        rho = rng.uniform(29.9, 30.6, count)
+        start = np.stack([rho * np.cos(angle), rng.uniform(-12, 60, count),
+                          rho * np.sin(angle)], axis=1)
+        tangent = np.stack([-np.sin(angle), rng.normal(0, 0.05, count), np.cos(angle)], axis=1)
+        direction = tangent + rng.normal(0, 0.05, (count, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    return start, direction
+
+
+@pytest.mark.parametrize("name", ["pillars", "nanotube"])
+def test_free_distance_along_a_ray_holds_no_surface(name):
+    """The certified free distance of segment tracing: the textured SDF stays positive on a
+    dense sampling of [0, free) along rays grazing the walls (where the directional bound is
+    far below the isotropic one), and the SDF values are those of ``sdf``."""
+    specimen = get_specimen(name)
+    rng = np.random.default_rng(1)
+    start, direction = _segments_beside_walls(name, rng, 3000)
+    span = rng.uniform(0.05, 6.0, len(start))
+    values, free = specimen.segment_sdf(start.astype(np.float32), direction.astype(np.float32),
+                                        span.astype(np.float32))
+    assert np.array_equal(values, specimen.sdf(start.astype(np.float32)))
+    outside = values > 0
+    assert np.all(free[outside] <= span[outside] * (1 + 1e-6))
+    fractions = np.linspace(0, 1, 400, endpoint=False)
+    samples = start[:, None] + (free[:, None] * fractions)[..., None] * direction[:, None]
+    inner = specimen.sdf(samples.reshape(-1, 3).astype(np.float32)).reshape(samples.shape[:2])
+    assert np.all(inner[outside] > -1e-6)
+    # faster than plain sphere tracing where the rays graze the walls
+    plain = values[outside] / specimen.lipschitz
+    assert np.median(free[outside] / np.minimum(plain, span[outside])) > 2.0
+
+
+def test_segment_tracing_meets_the_analytic_wall_of_an_untextured_pillar():
+    """Vertical rays beside an untextured pillar's tapered wall (1°, seen edge-on from
+    above): the depth of segment tracing is that of plain sphere tracing to far below a
+    pixel, and the hits lie on the analytic frustum (radius at height z), with fewer SDF
+    evaluations."""
+    pillars = get_specimen("pillars", texture=0.0)
+    rho = np.linspace(6.01, 6.32, 64)  # beside the wall (foot radius 6.33 µm at z = 0)
+    origins_nm = np.stack([rho, np.full(64, -16.0), np.full(64, 30.0)], axis=1) * 1e3
+    directions = np.tile([0.0, 0.0, -1.0], (64, 1))
+    grid = origins_nm.reshape(64, 1, 3), directions.reshape(64, 1, 3)
+    bounds_nm = pillars.bounds_um * 1e3
+    sdf = float32_sdf(pillars.sdf)
+    plain = trace_primary_rays(sdf, *grid, bounds_nm, tolerance_um=0.01, tile=1)
+    segment = trace_primary_rays(sdf, *grid, bounds_nm, tolerance_um=0.01, tile=1,
+                                 segment_sdf=float32_segment_sdf(pillars.segment_sdf))
+    assert plain.hit.all() and segment.hit.all()
+    assert np.max(np.abs(plain.t_nm - segment.t_nm)) < 1.0  # nm (a pixel is ~200 nm)
+    z_hit = 30.0 - segment.t_nm / 1e3
+    # the core frustum (radius 5.35 µm at z = −1 µm to 5 µm at 19 µm) grown by the 1-µm
+    # rounding: at height z the wall is 1/cos(taper) outside the core's radius
+    widening = 20.0 * np.tan(np.radians(1.0))  # foot − top (20 µm tall, 1° taper)
+    taper = np.arctan(widening / 20.0)
+    core = 5.0 + widening - (z_hit + 1.0) * np.tan(taper)
+    radius = core + 1.0 / np.cos(taper)
+    side = z_hit < 19.0  # below the rounding of the top edge
+    assert side.sum() > 40
+    assert np.max(np.abs(radius[side] - rho[side])) < 2e-4  # µm
+    assert segment.sdf_evaluations < 0.5 * plain.sdf_evaluations
+
+
+def test_segment_traced_pillar_edge_meets_what_a_fine_plain_tracer_meets():
+    """The rim of a textured pillar under bench_epi's central camera: walls seen edge-on,
+    rays grazing texture bumps for up to 20 µm. Every pixel meets the surface a plain 2-nm
+    sphere tracer meets, within a hit tolerance of depth (0.05 px)."""
+    pillars = get_specimen("pillars")
+    assert pillars.segment_tracing
+    camera = CentralCamera.from_pivot_distance(17.8e6, 198.4, 640, 480)
+    pose = linear_series_pose(0.0, [1, 0, 0], camera.pivot_distance_nm)
+    uv, _ = project_points(camera, pose, np.array([[6.2e3, -16e3, 20e3]]))
+    u0, v0 = (int(np.rint(c)) - 6 for c in uv[0])
+    roi = (u0, v0, 12, 12)
+    view = render_view(pillars, camera, pose, settings=QUIET, rng=0, roi=roi)
+    rows, cols = np.mgrid[v0:v0 + 12, u0:u0 + 12]
+    origins, directions = generate_rays(camera, pose, np.stack([cols.ravel(), rows.ravel()],
+                                                               axis=1).astype(float))
+    reference = _brute_force_depth(pillars, origins, directions)
+    traced = view.depth_nm.ravel()
+    assert np.all(~np.isnan(reference)) and np.all(~np.isnan(traced))
+    top = reference < np.nanmin(reference) + 2e3  # pillar top vs wall/substrate below
+    assert 10 < top.sum() < 134
+    assert np.max(np.abs(traced - reference)) < 0.05 * camera.pixel_size_nm
