@@ -22,6 +22,18 @@ def pixel_grid(width: int, height: int) -> np.ndarray:
     return np.stack([u.ravel(), v.ravel()], axis=1).astype(np.float64)
 
 
+def _rotate_rows(vectors: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """``vectors @ matrix.T`` for (N, 3) rows, as column sums: a BLAS product of an
+    (N, 3) array starts threads that spin against the render's bands (11–136 ms per
+    314 k rays on a busy 2-core machine, ~4× the column sums)."""
+    result = np.empty((len(vectors), 3))
+    x, y, z = vectors[:, 0], vectors[:, 1], vectors[:, 2]
+    for axis in range(3):
+        row = matrix[axis]
+        result[:, axis] = x * row[0] + y * row[1] + z * row[2]
+    return result
+
+
 def _affine_rays(camera: AffineCamera, pose: Pose, uv: np.ndarray, anchor_px):
     """Eq. 8–9 with H the camera-to-world pose.
 
@@ -34,7 +46,7 @@ def _affine_rays(camera: AffineCamera, pose: Pose, uv: np.ndarray, anchor_px):
     offsets = np.zeros((len(uv), 3))
     offsets[:, :2] = uv - anchor
     inverse_jacobian = np.linalg.inv(camera.jacobian_px_per_nm)
-    origins = offsets @ (pose.rotation @ inverse_jacobian).T + pose.translation_nm
+    origins = _rotate_rows(offsets, pose.rotation @ inverse_jacobian) + pose.translation_nm
     direction = pose.rotation @ camera.beam_direction
     return origins, np.broadcast_to(direction, origins.shape).copy()
 
@@ -44,8 +56,8 @@ def _central_rays(camera: CentralCamera, pose: Pose, uv: np.ndarray):
     local = np.empty((len(uv), 3))
     local[:, :2] = (uv - np.asarray(camera.principal_point_px)) / camera.focal_px
     local[:, 2] = 1.0
-    local /= np.linalg.norm(local, axis=1, keepdims=True)
-    directions = local @ pose.rotation.T
+    local /= np.sqrt(local[:, 0] * local[:, 0] + local[:, 1] * local[:, 1] + 1.0)[:, None]
+    directions = _rotate_rows(local, pose.rotation)
     origins = np.broadcast_to(pose.translation_nm, directions.shape).copy()
     return origins, directions
 
@@ -100,12 +112,16 @@ def ray_box_bounds(origins_nm, directions, bounds_nm) -> tuple[np.ndarray, np.nd
     origins = np.asarray(origins_nm, dtype=np.float64)
     directions = np.asarray(directions, dtype=np.float64)
     box = np.asarray(bounds_nm, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inverse = 1.0 / directions
-        t0 = (box[0] - origins) * inverse
-        t1 = (box[1] - origins) * inverse
-    t_low = np.where(np.isnan(t0) | np.isnan(t1), -np.inf, np.minimum(t0, t1))
-    t_high = np.where(np.isnan(t0) | np.isnan(t1), np.inf, np.maximum(t0, t1))
-    near = np.maximum(np.max(t_low, axis=1), 0.0)
-    far = np.min(t_high, axis=1)
+    near = np.zeros(len(origins))
+    far = np.full(len(origins), np.inf)
+    # axis by axis (column arithmetic; a reduction over the (N, 3) rows costs more)
+    for axis in range(3):
+        origin, direction = origins[:, axis], directions[:, axis]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inverse = 1.0 / direction
+            t0 = (box[0, axis] - origin) * inverse
+            t1 = (box[1, axis] - origin) * inverse
+        undefined = np.isnan(t0) | np.isnan(t1)
+        np.maximum(near, np.where(undefined, -np.inf, np.minimum(t0, t1)), out=near)
+        np.minimum(far, np.where(undefined, np.inf, np.maximum(t0, t1)), out=far)
     return near, far

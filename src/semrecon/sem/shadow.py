@@ -81,25 +81,27 @@ def soft_shadow(
     # structure of arrays: (3, n) rows; the ray is origin + t · light
     origin = (np.asarray(points_um, dtype=np.float64)
               + bias_um * np.asarray(normals, dtype=np.float64)).T.copy()
-    directions = np.repeat(light[:, None], count, axis=1)
     visibility = np.ones(count)
     end = _penumbra_end(origin, light, boxes, spread)
     index = np.flatnonzero(end > bias_um)
-    origin, end = origin[:, index], end[index]
-    t = np.full(index.size, bias_um)
-    seen = np.ones(index.size)
+    # one array of ray states (origin (3), t, end, seen): finished rays leave in one call
+    state = np.empty((6, index.size))
+    state[0:3], state[4] = origin[:, index], end[index]
+    state[3], state[5] = bias_um, 1.0
+    direction = np.broadcast_to(light[:, None], (3, index.size))
     min_step = 0.25 * bias_um
     for _ in range(max_steps):
         if index.size == 0:
             break
-        here = sample_points(origin, directions[:, :index.size], t)
+        t, end, seen = state[3], state[4], state[5]
+        here = sample_points(state[0:3], direction[:, :index.size], t)
         distance = np.asarray(sdf(here), dtype=np.float64) / lipschitz
-        seen = np.minimum(seen, sharpness * distance / t)
-        t = t + np.maximum(distance, min_step)
+        np.minimum(seen, sharpness * distance / t, out=seen)
+        t += np.maximum(distance, min_step)
         keep = (seen > 1e-3) & (t < end)
-        visibility[index[~keep]] = seen[~keep]
-        index, origin, t, end, seen = (index[keep], origin[:, keep], t[keep], end[keep],
-                                       seen[keep])
-    visibility[index] = seen
+        if not keep.all():
+            visibility[index[~keep]] = seen[~keep]
+            index, state = index[keep], state[:, keep]
+    visibility[index] = state[5]
     visibility = np.clip(visibility, 0.0, 1.0)
     return visibility * visibility * (3.0 - 2.0 * visibility)  # smoothstep

@@ -108,14 +108,22 @@ def capped_cone(radial, z, z0, z1, r0, r1) -> np.ndarray:
     ca_x = np.maximum(radial - cap_r, 0)
     ca_y = np.abs(q_z) - half
     # Distance to the slanted side segment from (r1, +half) (t = 0) to (r0, -half) (t = 1).
+    # (In-place steps and minimum/maximum for np.clip: the same numbers, fewer temporaries.)
     k2_x = r1 - r0
     k2_y = 2.0 * half
     k2_dot = k2_x * k2_x + k2_y * k2_y
-    t = np.clip(((r1 - radial) * k2_x + (half - q_z) * k2_y) / k2_dot, 0.0, 1.0)
-    cb_x = radial - r1 + k2_x * t
-    cb_y = q_z - half + k2_y * t
+    t = (r1 - radial) * k2_x + (half - q_z) * k2_y
+    t /= k2_dot
+    np.maximum(t, 0.0, out=t)
+    np.minimum(t, 1.0, out=t)
+    cb_x = (radial - r1) + k2_x * t  # both as large as every argument broadcast: t is
+    cb_y = (q_z - half) + k2_y * t
     inside = (cb_x < 0) & (ca_y < 0)
-    distance = np.sqrt(np.minimum(ca_x * ca_x + ca_y * ca_y, cb_x * cb_x + cb_y * cb_y))
+    cb_x *= cb_x
+    cb_y *= cb_y
+    cb_x += cb_y
+    distance = np.minimum(ca_x * ca_x + ca_y * ca_y, cb_x, out=cb_x)
+    np.sqrt(distance, out=distance)
     return np.where(inside, -distance, distance)
 
 
