@@ -295,11 +295,14 @@ class EndOrbit:
         system, target = np.array(rows), np.array(values)
         weight = np.ones(len(values))
         for _ in range(2):
+            # The reference column defines the anchor: a constraint, not one observation
+            # among hundreds (else the rows' small dependence on q's axial part pulls it).
+            weight[0] = 1e3 * np.sqrt(len(values))
             q, *_ = np.linalg.lstsq(system * weight[:, None], target * weight, rcond=None)
             residual = np.abs(system @ q - target)
             scale = 1.4826 * np.median(residual[1:]) if residual.size > 3 else np.inf
             weight = (residual <= max(3.0 * scale, 1.0)).astype(float)
-            weight[:2] = 1.0  # the reference defines the anchor: never dropped
+            weight[1] = 1.0
         self._q = q
         return q
 
