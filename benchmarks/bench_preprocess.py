@@ -14,9 +14,16 @@ by the robot's in-situ error (N(0, 0.8 px) per axis, clipped to the paper's ±2 
   NLM-SAP (default), NLM-SAP with half-pixel candidates (``nlm_subpixel``, the issue's
   6 dB), NLM-SAP with SURE also choosing h (``nlm_hsure``), square-patch NLM after the same
   stabilisation, the paper's plain NLM with one σ (``nlm_plain``), OpenCV's NLM;
-* NLM time per 640×480 frame (a 640×480 view of the same cantilever).
+* NLM time per 640×480 frame (a 640×480 view of the same cantilever);
+* ``apex`` (diagnostic, not in the default cases): where the *visible* tip ends against the
+  anchor, on noise-free, unblurred views magnified ``--apex-zoom`` times around the anchor
+  (the simulator's centre-ray masks): the silhouette's extreme point along the tip's axis
+  (to ±1/(2·zoom) px) and where its two edge lines meet, for the default texture and for
+  the smooth CAD tip. What the image shows of the apex, against the nominal apex.
 
-``--cases`` picks any of segmentation, tracking, psnr, speed (default all). The issue's
+``--cases`` picks any of segmentation, tracking, psnr, speed, apex (default all but apex).
+``--specimen-seed`` draws another texture realisation of the same cantilever (default 0, the
+simulator's). The issue's
 full-turn tracking figure: ``--step-deg 1 --views 360 --cases tracking``; the series of
 ``tests/preprocess/test_simulated.py``: ``--step-deg 20 --views 18 --seed 11``. Run under the CPU
 lock: ``flock /tmp/semrecon-cpu.lock python benchmarks/bench_preprocess.py [--json FILE]``.
@@ -29,6 +36,7 @@ import json
 import time
 
 import numpy as np
+from skimage.measure import find_contours
 
 from semrecon.core import PAPER_JACOBIAN_PX_PER_NM, AffineCamera
 from semrecon.geometry import PAPER_ROTATION_AXIS, default_t0_nm, rotation_series_pose
@@ -37,17 +45,23 @@ from semrecon.preprocess.segment import mask_iou, segment_foreground
 from semrecon.sem import SemSettings, frame_rng, get_specimen, render_view
 from semrecon.tracking import TrackingConfig, track_series
 
-CASES = ("segmentation", "tracking", "psnr", "speed")
+CASES = ("segmentation", "tracking", "psnr", "speed", "apex")
+DEFAULT_CASES = ("segmentation", "tracking", "psnr", "speed")
 
 
-def render_series(count: int, step_deg: float, start_deg: float, size: int, seed: int = 0):
+def anchor_offsets(count: int, size: int, seed: int) -> np.ndarray:
+    """(count, 2) anchor pixels: the image centre plus N(0, 0.8 px) clipped to ±2 px."""
+    rng = np.random.default_rng(seed)
+    return (size - 1) / 2.0 + np.clip(rng.normal(0.0, 0.8, size=(count, 2)), -2.0, 2.0)
+
+
+def render_series(count: int, step_deg: float, start_deg: float, size: int, seed: int = 0,
+                  specimen_seed: int = 0):
     """Views of the default cantilever with anchors displaced like the robot leaves them."""
-    specimen = get_specimen("cantilever")
+    specimen = get_specimen("cantilever", seed=specimen_seed)
     camera = AffineCamera(PAPER_JACOBIAN_PX_PER_NM, size, size)
     t0 = default_t0_nm(camera)
-    rng = np.random.default_rng(seed)
-    centre = (size - 1) / 2.0
-    anchors = centre + np.clip(rng.normal(0.0, 0.8, size=(count, 2)), -2.0, 2.0)
+    anchors = anchor_offsets(count, size, seed)
     views = []
     for index in range(count):
         pose = rotation_series_pose(start_deg + index * step_deg, PAPER_ROTATION_AXIS, t0)
@@ -104,6 +118,73 @@ def measure(views, anchors, cases) -> dict:
     return results
 
 
+def visible_apex(count: int, step_deg: float, start_deg: float, size: int, *,
+                 zoom: int = 16, reach_px: float = 3.0, specimen_seed: int = 0) -> dict:
+    """How far the visible tip reaches beyond the anchor (the nominal apex), per texture.
+
+    Each view of the series is rendered again ``zoom`` times magnified around the anchor
+    (the paper's J scaled by ``zoom``), without beam blur and without noise; its centre-ray
+    mask samples the textured silhouette every 1/zoom px. Within ``reach_px`` of the anchor
+    the tip's axis is the direction to the centroid of the foreground, and the protrusion
+    is how far the foreground reaches beyond the anchor along −axis (px of the series'
+    camera; positive = the visible apex lies beyond the nominal one), located to ±1/(2 zoom)
+    px on the iso-line of the mask. ``edge_lines_corner_rms_px``: the distance from the
+    anchor of where the two silhouette lines (fitted between 1 px and ``reach_px``) meet,
+    the apex a sharp-wedge model of the same exact edges would find.
+    """
+    camera = AffineCamera(PAPER_JACOBIAN_PX_PER_NM, size, size)
+    t0 = default_t0_nm(camera)
+    side = 2 * int(np.ceil(reach_px * zoom)) + 2
+    fine = AffineCamera(np.asarray(PAPER_JACOBIAN_PX_PER_NM) * zoom, side, side)
+    centre = (side - 1) / 2.0
+    rows, cols = np.mgrid[0:side, 0:side]
+    offsets = np.stack([cols - centre, rows - centre], axis=-1) / zoom  # series px
+    near = np.hypot(offsets[..., 0], offsets[..., 1]) <= reach_px
+    settings = SemSettings(blur_sigma_px=0.0)
+    figures = {"zoom": zoom, "reach_px": reach_px,
+               "nm_per_px": float(1.0 / np.linalg.norm(np.asarray(PAPER_JACOBIAN_PX_PER_NM)[0]))}
+    for texture in (1.0, 0.0):
+        specimen = get_specimen("cantilever", texture=texture, seed=specimen_seed)
+        protrusion, corners = [], []
+        for index in range(count):
+            pose = rotation_series_pose(start_deg + index * step_deg, PAPER_ROTATION_AXIS, t0)
+            view = render_view(specimen, fine, pose, anchor_px=(centre, centre),
+                               settings=settings, rng=0)
+            axis = offsets[view.mask & near].mean(axis=0)
+            axis /= np.linalg.norm(axis)
+            # The silhouette midway between inside and outside centre rays (±1/(2 zoom) px).
+            edge = np.vstack(find_contours(np.pad(view.mask, 1).astype(float), 0.5))
+            edge = (edge[:, ::-1] - 1 - centre) / zoom
+            edge = edge[np.hypot(edge[:, 0], edge[:, 1]) <= reach_px]
+            protrusion.append(float(-np.min(edge @ axis)))
+            corners.append(_edge_lines_corner(edge, axis, inner_px=1.0))
+        values, corners = np.array(protrusion), np.array(corners)
+        figures[f"texture_{texture:g}"] = {
+            "protrusion_px": [round(v, 3) for v in values],
+            "mean_px": float(values.mean()), "min_px": float(values.min()),
+            "max_px": float(values.max()), "rms_px": float(np.sqrt(np.mean(values ** 2))),
+            "edge_lines_corner_rms_px": float(np.sqrt(np.mean(np.sum(corners ** 2, axis=1))))}
+    return figures
+
+
+def _edge_lines_corner(edge: np.ndarray, axis: np.ndarray, inner_px: float) -> np.ndarray:
+    """Intersection (px from the anchor) of the lines fitted to either side of the tip.
+
+    ``edge`` (N, 2) are silhouette points within the reach; those beyond ``inner_px`` are
+    split by the side of the tip's axis they lie on and fitted by total least squares.
+    """
+    edge = edge[np.hypot(edge[:, 0], edge[:, 1]) >= inner_px]
+    side = edge[:, 0] * axis[1] - edge[:, 1] * axis[0] > 0
+    lines = []
+    for points in (edge[side], edge[~side]):
+        mean = points.mean(axis=0)
+        direction = np.linalg.svd(points - mean)[2][0]
+        lines.append((mean, direction))
+    (m1, d1), (m2, d2) = lines
+    t = np.linalg.solve(np.array([d1, -d2]).T, m2 - m1)
+    return m1 + t[0] * d1
+
+
 def nlm_speed(repeats: int = 2) -> dict:
     camera = AffineCamera(PAPER_JACOBIAN_PX_PER_NM, 640, 480)
     view = render_view(get_specimen("cantilever"), camera,
@@ -127,20 +208,30 @@ def main() -> None:
                         help="rotation steps to measure (deg)")
     parser.add_argument("--start-deg", type=float, default=0.0)
     parser.add_argument("--seed", type=int, default=7)
-    parser.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES,
+    parser.add_argument("--specimen-seed", type=int, default=0,
+                        help="texture realisation of the cantilever (0 = the simulator's)")
+    parser.add_argument("--apex-zoom", type=int, default=16,
+                        help="magnification of the apex case's unblurred views")
+    parser.add_argument("--cases", nargs="+", default=list(DEFAULT_CASES), choices=CASES,
                         help="what to measure (each can run on its own)")
     parser.add_argument("--json", help="also write the figures to this file")
     args = parser.parse_args()
     report = {"settings": {"specimen": "cantilever (defaults)", "camera": "paper J, 1000x",
                            "size_px": args.size, "views": args.views, "seed": args.seed,
                            "sem": "SemSettings() defaults", "anchor_error_px": "N(0,0.8) "
-                           "clipped to ±2"}, "series": {}}
+                           "clipped to ±2", "specimen_seed": args.specimen_seed},
+              "series": {}}
     cases = set(args.cases)
-    if cases - {"speed"}:
-        for step in args.step_deg:
+    for step in args.step_deg:
+        key = f"step_{step:g}deg"
+        if cases - {"speed", "apex"}:
             views, anchors = render_series(args.views, step, args.start_deg, args.size,
-                                           args.seed)
-            report["series"][f"step_{step:g}deg"] = measure(views, anchors, cases)
+                                           args.seed, args.specimen_seed)
+            report["series"][key] = measure(views, anchors, cases)
+        if "apex" in cases:
+            report["series"].setdefault(key, {})["visible_apex"] = visible_apex(
+                args.views, step, args.start_deg, args.size, zoom=args.apex_zoom,
+                specimen_seed=args.specimen_seed)
     if "speed" in cases:
         report["nlm_640x480"] = nlm_speed()
     print(json.dumps(report, indent=2))

@@ -66,18 +66,18 @@ def test_corner_tracking_follows_the_apex_where_template_alignment_drifts(series
 
 
 @pytest.mark.xfail(reason="issue 5 target NOT met: corner tracking measures 0.30-0.31 px RMS "
-                          "here (0.44-0.46 px at 1 deg steps). The default texture moves the "
-                          "visible apex of the tetrahedral tip: the textured solid protrudes "
-                          "0.045 um (0.22 px) beyond the nominal apex, and the same detector "
-                          "on the untextured tip finds points 0.5-0.8 px RMS away; saturated "
-                          "bright tip edges bias it outwards by up to 1 px (0.305 px on this "
-                          "series, 0.311 px on the noise-free twins, so noise is not the "
-                          "limit). Models of the visible apex do worse: silhouette lines "
-                          "intersected 0.45 px, a blurred-wedge fit 0.66 px (noise-free), both "
-                          "finding the apex ~0.4 px beyond the anchor along the tip; the corner "
-                          "detector's blur pulls inwards, which partly cancels that. Strict: "
-                          "once the target is met, XPASS fails the suite and the marker comes "
-                          "off.", strict=True)
+                          "here (0.35 px over a 1 deg full turn; 0.31 px on the noise-free "
+                          "twins, so noise is not the limit). The texture moves the visible "
+                          "apex: on unblurred 16x renders (bench_preprocess --cases apex) its "
+                          "extreme point lies 0.22-0.31 px beyond the anchor and its edge "
+                          "lines meet 0.85 px RMS away; the corner's ~0.5 px inward blur pull "
+                          "(0.49 px on the smooth tip) partly cancels that, so on other texture "
+                          "realisations (--specimen-seed 1-6) it is 0.30-0.44 px. Worse: "
+                          "intersected silhouette lines 0.45 px, a blurred-wedge fit 0.66 px, "
+                          "clipped pixels left out of the corner 0.57 px, lines moved by an "
+                          "offset calibrated on the first image 0.34-0.44 px (exact masks). "
+                          "docs/preprocessing.md. Strict: once the target is met, XPASS fails "
+                          "the suite and the marker comes off.", strict=True)
 def test_anchor_tracking_meets_the_issue_target(series):
     _, denoised, anchors = series
     assert _tracking_rms(denoised, anchors, "corner") <= 0.3
