@@ -27,6 +27,12 @@ Targets (issue 3, on the 2-core machine): ≤ 1 s per 640×480 frame, the 360-fr
 
     flock /tmp/semrecon-cpu.lock python benchmarks/bench_simulate.py --json bench.json
 
+Rays march by segment tracing where a specimen bounds its SDF's slope along rays (the
+nanotube, the pillars; :func:`semrecon.sem.marching.segment_trace`), else by sphere tracing.
+``--compare-plain`` also times every 640×480 view with plain sphere tracing
+(``SEMRECON_SEGMENT_TRACING=0``) and prints how much the noise-free images differ between
+the two (max and RMS |Δ| of the clean image, beside the noise σ of the recorded one).
+
 ``--frames-only`` skips the series and the noise (the per-frame figures alone);
 ``--figure PNG`` also writes one simulated 640×480 frame of each pipeline specimen (and of
 the surface particles) beside crops of the real pollen SE2 images at the same display scale,
@@ -80,6 +86,36 @@ def time_frames(specimen, camera, poses, anchor_px=None, repeats: int = 1) -> li
             render_view(specimen, camera, pose, anchor_px=anchor_px, rng=index)
             seconds.append(time.perf_counter() - start)
     return seconds
+
+
+def compare_tracing(specimen, camera, poses) -> dict:
+    """Seconds per frame with plain sphere tracing, and the clean images' difference from
+    segment tracing's (same poses, same noise seeds)."""
+    previous = os.environ.get("SEMRECON_SEGMENT_TRACING")
+    seconds, largest, squares, pixels, noise = [], 0.0, 0.0, 0, []
+    try:
+        for index, pose in enumerate(poses):
+            views = {}
+            for flag in ("0", "1"):
+                os.environ["SEMRECON_SEGMENT_TRACING"] = flag
+                start = time.perf_counter()
+                views[flag] = render_view(specimen, camera, pose, rng=index)
+                if flag == "0":
+                    seconds.append(time.perf_counter() - start)
+            difference = views["1"].clean.astype(np.float64) - views["0"].clean
+            largest = max(largest, float(np.abs(difference).max()))
+            squares += float(np.sum(difference ** 2))
+            pixels += difference.size
+            noise.append(float(np.std(views["1"].image.astype(np.float64) - views["1"].clean)))
+    finally:
+        if previous is None:
+            os.environ.pop("SEMRECON_SEGMENT_TRACING", None)
+        else:
+            os.environ["SEMRECON_SEGMENT_TRACING"] = previous
+    return {"plain_median": float(np.median(seconds)), "plain_frames": len(seconds),
+            "clean_max_abs_difference": largest,
+            "clean_rms_difference": (squares / pixels) ** 0.5,
+            "noise_sigma": float(np.median(noise))}
 
 
 def rotation_poses(camera, count: int) -> list:
@@ -193,18 +229,23 @@ def main(argv=None) -> int:
                         help="only the per-frame timings (no series, no noise)")
     parser.add_argument("--figure", type=Path,
                         help="also write simulated frames beside real pollen crops (PNG)")
+    parser.add_argument("--compare-plain", action="store_true",
+                        help="also time the 640x480 views with plain sphere tracing and "
+                             "compare the images")
     args = parser.parse_args(argv)
     os.environ.setdefault("SEMRECON_PROGRESS", "0")
     settings = SemSettings()
     results: dict = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
                      "settings": settings.to_dict(), "noise_calibration": NOISE_CALIBRATION}
 
-    timings, views = {}, {}
+    timings, views, plain = {}, {}, {}
     for name, specimen_name, camera, poses, described in pipeline_views():
         specimen = get_specimen(specimen_name)
         count = (2 if args.quick else 9) if "rotation" in name else (2 if args.quick else 5)
         timings[name] = time_frames(specimen, camera, poses(camera, count))
         views[name] = described
+        if args.compare_plain and getattr(specimen, "segment_tracing", False):
+            plain[name] = compare_tracing(specimen, camera, poses(camera, count))
     cantilever = get_specimen("cantilever")
     camera = AffineCamera(PAPER_JACOBIAN_PX_PER_NM, 300, 300)
     timings["cantilever_rotation_300x300"] = time_frames(
@@ -221,6 +262,12 @@ def main(argv=None) -> int:
         print(f"  {name:34s} median {figures['median']:.3f} s/frame "
               f"(min {figures['min']:.3f}, max {figures['max']:.3f}, {figures['frames']} frames)"
               f"  [{figures['view']}]", flush=True)
+        if name in plain:
+            figures["plain_sphere_tracing"] = other = plain[name]
+            print(f"    plain sphere tracing: median {other['plain_median']:.3f} s/frame; "
+                  f"clean images differ by max {other['clean_max_abs_difference']:.4f}, RMS "
+                  f"{other['clean_rms_difference']:.2e} (noise σ {other['noise_sigma']:.4f})",
+                  flush=True)
     if args.figure:
         comparison_figure(args.figure)
     if args.frames_only:

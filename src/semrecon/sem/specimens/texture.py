@@ -119,7 +119,12 @@ def _local_slope_tables(values: np.ndarray, cell_um: tuple[float, float, float],
                                np.take(edges, range(1, edges.shape[other]), axis=other))
         cells = edges[:size, :size, :size]
         window = maximum_filter(cells, size=2 * reach + 1, mode="wrap")
-        tables.append(np.ascontiguousarray(window, dtype=np.float32).ravel())
+        # kept per block of 2 × 2 × 2 cells (the largest of its cells' bounds): 1/8 of the
+        # memory, so that the lookups stay in the CPU's cache beside the noise grid
+        half = size // 2
+        blocks = (window.reshape(half, 2, half, 2, half, 2).max(axis=(1, 3, 5)) if half
+                  else window)
+        tables.append(np.ascontiguousarray(blocks, dtype=np.float32).ravel())
     return tuple(tables)
 
 
@@ -175,19 +180,21 @@ class PeriodicNoise:
         Each cell's bound is its largest |edge difference| / h_k along k (as
         :func:`trilinear_axis_gradient_bounds`, cell by cell), taken as a maximum over the
         (2R + 1)³ cells around it (R = :attr:`LOCAL_REACH_CELLS`): a segment whose extent
-        along each axis is at most R cells never leaves them. Longer segments get the
-        global :attr:`axis_gradient_bounds`.
+        along each axis is at most R cells never leaves them. The tables keep the largest
+        such bound of each block of 2 × 2 × 2 cells. Longer segments get the global
+        :attr:`axis_gradient_bounds`.
         """
         if self._local is None:
             self._local = _local_slope_tables(self._values, tuple(float(c) for c in self.cell_um),
                                               self.LOCAL_REACH_CELLS)
         dtype = x.dtype if x.dtype in (np.float32, np.float64) else np.float64
-        mask = self.size - 1
+        mask, half = self.size - 1, max(self.size // 2, 1)
         index = None
         for column, cell in zip((x, y, z), self.cell_um, strict=True):
             cell_index = np.floor(column * dtype.type(1.0 / cell)).astype(np.int32)
             cell_index &= mask
-            index = cell_index if index is None else index * self.size + cell_index
+            cell_index >>= 1  # the block of 2 × 2 × 2 cells
+            index = cell_index if index is None else index * half + cell_index
         result = []
         for table, cell, reach, overall in zip(self._local, self.cell_um, extent,
                                                self.axis_gradient_bounds, strict=True):
