@@ -38,11 +38,13 @@ refinement drifted to 4.4 px RMS. The nanotube's 300×300 rendered region (the p
 cropped round the anchor before the NLM (which is local, so only the crop's border differs
 from denoising the full frame, at a third of the cost). The nanotube turns about its own
 axis, so its anchor (on the axis, at the fracture) is tracked with ``--anchor-on-axis``:
-the row from the silhouette's midline, the column from an 81×81 px template (see
+the row from the silhouette's midline, the column from an 81×81 px template during the
+calibration and from the outline's free end after it (see
 :mod:`semrecon.tracking.silhouette_axis`); the corner tracker of the cantilever would
-follow the outline's corner, which is no material point. Not yet sufficient: the column
-(along the axis) drifts with the key-frame templates and the acquisition stops at 90° (see
-docs/nerf.md), so the nanotube cases have no data yet.
+follow the outline's corner, which is no material point. Measured on this series: row
+0.20 px RMS, column 1.38 px RMS (max 3.1 px) against the truth — the end's orbit is
+predicted from its rows as a fixed point's, but the end's support point slides round the
+rim as the view turns (see docs/nerf.md) — so the grid cases run with ``:retrack``.
 
 Then one case at a time, merging into one JSON (the table printed covers every case in it)::
 

@@ -7,7 +7,10 @@ a confidence per frame), shared as the issue asks. This module only decides *whe
 when to re-cut the template as the specimen turns (a key frame whenever the match has
 degraded but is still confident, the preprocessing tracker's key-frame rule). A key-frame
 template is cut from a low-noise rescan of the window (``refresh_frames``), not from the
-fast control scan, so that scan noise does not become template error.
+fast control scan, so that scan noise does not become template error. An anchor on the axis
+of a body turning about itself (``axis``) is found from the outline instead once the
+calibration is known: its row from the silhouette's midline, its column from the outline's
+free end (:mod:`semrecon.tracking.silhouette_axis`), with no template to drift.
 
 Measured on 360 ideal 20-frame views of the cantilever (tracked against the simulator's true
 anchor, drift-corrected updates): a 25×25 px template (half-size 12) follows the tip apex
@@ -148,8 +151,8 @@ class ImageAnchorSensor:
             raise ConfigError("attach_orbit needs an anchor on the body's axis whose first "
                               "image recorded the outline's end (on_axis with an "
                               "angle_source).")
-        self.orbit = EndOrbit(jacobian_px_per_nm, axis, self.end_reference)
-        self.orbit.observations = self.end_observations
+        self.orbit = EndOrbit(jacobian_px_per_nm, axis, self.end_reference,
+                              observations=self.end_observations)
 
     def _reach_px(self) -> int:
         """Half-size of the control scan window (pixels)."""
@@ -210,8 +213,8 @@ class ImageAnchorSensor:
         return found
 
     def _record_end(self, dv_px: float) -> None:
-        if self.orbit is not None:
-            self.orbit.add(float(self.angle_source()), dv_px)  # shares end_observations
+        if self.orbit is not None:  # the orbit extends end_observations and refits
+            self.orbit.add(float(self.angle_source()), dv_px)
         else:
             self.end_observations[round(float(self.angle_source()), 4)] = float(dv_px)
 

@@ -263,15 +263,18 @@ class EndOrbit:
         The calibrated rotation axis f.
     reference : (float, float, float)
         (θ₀ in degrees, Δu₀, Δv₀ in px): the end's offset from the anchor where it is known.
+    observations : dict, optional
+        Row offsets Δv (px) by angle (degrees) observed so far; used as given, not copied
+        (the sensor keeps them with its state), and extended by :meth:`add`.
     """
 
-    def __init__(self, jacobian_px_per_nm, axis, reference) -> None:
+    def __init__(self, jacobian_px_per_nm, axis, reference, observations=None) -> None:
         from semrecon.geometry import normalize_axis
 
         self.jacobian = np.asarray(jacobian_px_per_nm, dtype=np.float64)[:2]
         self.axis = normalize_axis(axis, name="axis")
         self.reference = tuple(float(x) for x in reference)
-        self.observations: dict[float, float] = {}
+        self.observations: dict[float, float] = {} if observations is None else observations
         self._q: np.ndarray | None = None
 
     def _rows(self, angle_deg: float) -> np.ndarray:
