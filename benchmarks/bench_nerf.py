@@ -153,8 +153,12 @@ def run_case(case: str, args, previous: dict | None = None) -> dict:
     # NanoNeRF needs seconds per 1024 rays on 2 cores: it probes fewer rays, less often, so
     # that the probes (not counted as training time) do not dominate its wall time.
     probe_settings = {} if model == "grid" else {"probe_rays": 1024, "probe_seconds": 60.0}
+    # --voxel-px: the grid's finest voxel (a 60 µm tube fills 15 M voxels of 1 px, 23× the
+    # cantilever's, and its grid work and 2.9 GB checkpoints then dominate the iterations)
+    grid_settings = ({"voxel_px": args.voxel_px}
+                     if model == "grid" and args.voxel_px is not None else {})
     train_config = TrainConfig(model=model, loss=loss, minutes=args.minutes, threads=2,
-                               **probe_settings, **retrack)
+                               **probe_settings, **retrack, **grid_settings)
     if args.eval_only:  # re-score a finished run of an earlier call
         earlier = (previous or {}).get(case, {})
         info = json.loads((run_dir / "run.json").read_text())
@@ -372,6 +376,8 @@ def main() -> None:
                              "(default 30 of the 300)")
     parser.add_argument("--nerf-views", type=int, default=1,
                         help="held-out views scored for nanonerf (default 1: minutes each)")
+    parser.add_argument("--voxel-px", type=float, default=None,
+                        help="the grid model's finest voxel (px; default the model's, 1)")
     parser.add_argument("--tau-um", type=float, default=1.0, help="F-score threshold (µm)")
     parser.add_argument("--psnr-goal", type=float, default=28.0)
     parser.add_argument("--cantilever", type=Path, default=DATA["cantilever"])
