@@ -220,8 +220,7 @@ def run_pollen(args) -> dict:
     import torch
 
     from semrecon.metrics.image import image_metrics
-    from semrecon.nerf.config import EvalConfig, TrainConfig
-    from semrecon.nerf.evaluate import evaluate_run
+    from semrecon.nerf.config import TrainConfig
     from semrecon.nerf.pictures import colour_depth, panel, write_png
     from semrecon.nerf.run import load_run
     from semrecon.nerf.scene import load_target
@@ -247,8 +246,9 @@ def run_pollen(args) -> dict:
     started = time.perf_counter()
     result = train_run(data, run_dir, config)
     train_wall = time.perf_counter() - started
-    evaluate_run(run_dir, EvalConfig(pictures=1, orbit=12, tilts_deg=(-20.0, 20.0),
-                                     mesh=False))
+    # No evaluate_run here: its orbits at 1200×1200 px (12 views on each of three tilts)
+    # ran > 20 min after a 10-min render of the held-out view on 2 cores (this stop), and
+    # the one view this case scores is rendered below, with its depth, for the panel.
     run = load_run(run_dir)
     render = run.render_view(held)
     target = load_target(dataset, held)
