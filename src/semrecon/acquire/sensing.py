@@ -123,14 +123,16 @@ class ImageAnchorSensor:
                 side = body_side(image, anchor_px)
                 midline = silhouette_midline(image, float(anchor_px[0]), side=side)
                 options["axis"] = (side, float(anchor_px[1]) - midline.v_mid_px)
-                end = outline_end(image, side=side)
+                # the end is needed only for the orbit, which needs the angles too
+                end = (outline_end(image, side=side)
+                       if options.get("angle_source") is not None else None)
         except TrackingError as error:
             raise TrackingLostError(f"cannot start tracking: {error}") from None
         sensor = cls(microscope, template, **options)
         if on_axis:  # vacuum rows beyond the outline: how far the body may move across
             sensor.axis_clearance_px = min(midline.v_top_px,
                                            image.shape[0] - 1 - midline.v_bottom_px)
-            if sensor.angle_source is not None:
+            if end is not None:
                 sensor.end_reference = (float(sensor.angle_source()),
                                         end.u_px - float(anchor_px[0]),
                                         end.v_px - float(anchor_px[1]))
