@@ -215,10 +215,11 @@ class ImageAnchorSensor:
         return found
 
     def _record_end(self, dv_px: float) -> None:
-        if self.orbit is not None:  # the orbit extends end_observations and refits
-            self.orbit.add(float(self.angle_source()), dv_px)
-        else:
-            self.end_observations[round(float(self.angle_source()), 4)] = float(dv_px)
+        from semrecon.tracking.silhouette_axis import EndOrbit
+
+        self.end_observations[EndOrbit.angle_key(self.angle_source())] = float(dv_px)
+        if self.orbit is not None:  # it shares end_observations: refit on the next use
+            self.orbit.refresh()
 
     def _on_outline(self, image, centre, radius):
         """The anchor from the outline alone: row from the midline, column from the end.

@@ -283,9 +283,14 @@ class EndOrbit:
         turn = np.deg2rad(angle_deg - self.reference[0])
         return self.jacobian @ rotation_about_axis(self.axis, turn)
 
+    @staticmethod
+    def angle_key(angle_deg: float) -> float:
+        """The observations' key for an angle: one entry per angle to 1e-4°."""
+        return round(float(angle_deg), 4)
+
     def add(self, angle_deg: float, dv_px: float) -> None:
         """An observed row offset Δv (px) of the end from the anchor at ``angle_deg``."""
-        self.observations[round(float(angle_deg), 4)] = float(dv_px)
+        self.observations[self.angle_key(angle_deg)] = float(dv_px)
         self._q = None
 
     def offset_nm(self) -> np.ndarray:
