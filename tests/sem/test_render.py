@@ -381,6 +381,30 @@ def test_pixel_integration_gives_the_exact_covered_fraction(edge_u):
     assert np.allclose(result[1], coverage, atol=1 / 128)
 
 
+@pytest.mark.parametrize("fork", ["1", "0"])
+def test_pixel_integration_in_bands_changes_nothing(fork, monkeypatch):
+    """The pixels to integrate split over bands (forked or threaded), each integrated
+    through all its refinements in one band: the same means and ray count as one pass."""
+    from semrecon.sem.antialias import integrate_pixels
+    from semrecon.sem.threads import map_in_bands
+
+    monkeypatch.setenv("SEMRECON_RENDER_FORK", fork)
+
+    def shade(u, v):  # stripes 2.3 px wide, tilted, of alternating kind and yield
+        stripe = np.floor((u + 0.37 * v) / 2.3).astype(int) % 2
+        return 1.0 + 0.5 * stripe, 1 + stripe, np.where(stripe == 1, 100.0, 140.0)
+
+    v, u = np.mgrid[0:40, 0:64].astype(float)
+    value, kind, depth = shade(u, v)
+    one, rays_one = integrate_pixels(value, kind, depth, shade)
+    three, rays_three = integrate_pixels(value, kind, depth, shade, bands=3,
+                                         map_bands=map_in_bands)
+    assert rays_one > 3 * 256 * 4  # enough pixels for three bands
+    assert rays_three == rays_one
+    assert np.array_equal(one, three)
+    assert not np.array_equal(one, value)
+
+
 def test_textured_top_edge_has_no_isolated_bright_spots():
     """The top edge of Ding's textured cube under the central camera (no blur, no noise).
 

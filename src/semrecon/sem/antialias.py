@@ -42,6 +42,10 @@ _YIELD_REFINEMENTS = 2
 _STEEPEST_SLOPE = 12.0
 _DEPTH_SLACK = 2.0
 
+#: Fewer pixels than this per band are integrated in one (a band's start-up would
+#: dominate).
+_MIN_BAND_PIXELS = 256
+
 
 def _depth_jump(depth_a: np.ndarray, depth_b: np.ndarray, width_px) -> np.ndarray:
     """Whether two samples ``width_px`` apart lie on different surfaces (NaN: vacuum)."""
@@ -125,6 +129,8 @@ def integrate_pixels(
     samples: int = 4,
     refinements: int = 5,
     threshold: float = 0.15,
+    bands: int = 1,
+    map_bands: Callable | None = None,
 ) -> tuple[np.ndarray, int]:
     """Replace the pixel-centre yield by the pixel mean where it matters.
 
@@ -144,6 +150,16 @@ def integrate_pixels(
         Halvings of sub-intervals whose ends still differ.
     threshold : float
         Yield difference that counts as "differ" (a flat face-on surface has yield 1).
+    bands : int
+        Split the pixels to integrate into this many interleaved sets (pixel i of the list
+        goes to set i mod ``bands``), each integrated through all its refinements by one
+        call of ``map_bands``. Every pixel's integral depends on its own samples only, so
+        the result does not depend on the split; one call per band for the whole adaptive
+        integral (instead of one per refinement level) keeps its bookkeeping and its small
+        late levels parallel as well.
+    map_bands : callable, optional
+        ``map_bands(function, items) -> [function(item) for item in items]``, possibly in
+        parallel (:func:`semrecon.sem.threads.map_in_bands`); needed for ``bands`` > 1.
 
     Returns
     -------
@@ -161,8 +177,32 @@ def integrate_pixels(
     cols = np.concatenate([cols_u, cols_v])
     if rows.size == 0:
         return result, 0
-    # the integration axis of each pixel as a unit step in (u, v)
+    # the integration axis of each pixel: 1 along u, 0 along v
     axis_u = np.concatenate([np.ones(rows_u.size), np.zeros(rows_v.size)])
+
+    def integrate(part: np.ndarray) -> tuple[np.ndarray, int]:
+        return _integrate_selected(signal, kind, depth, shade, rows[part], cols[part],
+                                   axis_u[part], samples=samples, refinements=refinements,
+                                   threshold=threshold)
+
+    count = max(1, min(int(bands), rows.size // _MIN_BAND_PIXELS))
+    parts = [np.arange(band, rows.size, count) for band in range(count)]
+    if count == 1 or map_bands is None:
+        outcomes = [integrate(part) for part in parts]
+    else:
+        outcomes = map_bands(integrate, parts)
+    rays = 0
+    for part, (total, spent) in zip(parts, outcomes, strict=True):
+        result[rows[part], cols[part]] = total
+        rays += spent
+    return result, rays
+
+
+def _integrate_selected(signal, kind, depth, shade: ShadePoints, rows: np.ndarray,
+                        cols: np.ndarray, axis_u: np.ndarray, *, samples: int,
+                        refinements: int, threshold: float) -> tuple[np.ndarray, int]:
+    """The adaptive integral (module docstring) of the pixels (``rows``, ``cols``), each
+    along u where ``axis_u`` is 1, else along v: their means (n,) and the rays shaded."""
     axis_v = 1.0 - axis_u
     offsets = np.arange(samples + 1) / samples - 0.5
     position = offsets[None, :]  # along the axis, relative to the pixel centre
@@ -211,8 +251,7 @@ def integrate_pixels(
                           np.concatenate([kind_m, kind_b[split]]))
         depth_a, depth_b = (np.concatenate([depth_a[split], depth_m]),
                             np.concatenate([depth_m, depth_b[split]]))
-    result[rows, cols] = total
-    return result, rays
+    return total, rays
 
 
 def _shade(shade: ShadePoints, u: np.ndarray, v: np.ndarray):

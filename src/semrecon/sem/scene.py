@@ -232,7 +232,8 @@ class ViewScene:
         return gradient / np.maximum(norm, 1e-12)
 
     def shade(self, origins: np.ndarray, directions: np.ndarray, grid: tuple[int, int], *,
-              tile: int = 8, start_nm: np.ndarray | None = None) -> ShadedRays:
+              tile: int = 8, start_nm: np.ndarray | None = None,
+              banded: bool = True) -> ShadedRays:
         """Trace rays (N = rows·cols of ``grid``, row-major) and compute their SE yield.
 
         ``start_nm`` gives known safe ray parameters (sub-pixel rays: their pixel's
@@ -240,10 +241,11 @@ class ViewScene:
         per render band (:mod:`semrecon.sem.threads`): band j takes the rows of cone tiles
         j, j + B, j + 2B, … (or rays j, j + B, … of a column of sub-pixel rays), which
         spreads the specimen's costly rays evenly over the bands. Every ray and every cone
-        tile is independent, so the result does not depend on the banding.
+        tile is independent, so the result does not depend on the banding. ``banded=False``
+        shades them here in one pass (for a caller that is itself one band of a job).
         """
         rows, cols = grid
-        bands = render_threads()
+        bands = render_threads() if banded else 1
         unit = 1 if cols == 1 else tile  # whole cone tiles per band
         if bands == 1 or rows * cols < _THREAD_MIN_RAYS or -(-rows // unit) < bands:
             return self._shade(origins, directions, grid, tile=tile, start_nm=start_nm)

@@ -19,6 +19,7 @@ from semrecon.sem.scan import acquire_image, beam_blur, clean_image, scan_margin
 from semrecon.sem.scene import ViewScene
 from semrecon.sem.settings import SemSettings
 from semrecon.sem.specimens.base import Specimen
+from semrecon.sem.threads import map_in_bands, render_threads
 
 __all__ = ["RenderedView", "render_view", "validate_roi"]
 
@@ -141,7 +142,8 @@ def render_view(
                 row = np.clip(np.rint(v).astype(int), 0, pad_h - 1)
                 col = np.clip(np.rint(u).astype(int), 0, pad_w - 1)
                 start = safe_start[:, row * pad_w + col]
-            shaded = scene.shade(point_o, point_d, (len(u), 1), tile=1, start_nm=start)
+            shaded = scene.shade(point_o, point_d, (len(u), 1), tile=1, start_nm=start,
+                                 banded=False)
             return shaded.signal, shaded.kind, shaded.surface_t_nm / camera.pixel_size_nm
 
         depth_px = centre.surface_t_nm.reshape(pad_h, pad_w) / camera.pixel_size_nm
@@ -149,7 +151,8 @@ def render_view(
                                      shade_points,
                                      samples=settings.pixel_samples,
                                      refinements=settings.pixel_refinements,
-                                     threshold=settings.pixel_threshold)
+                                     threshold=settings.pixel_threshold,
+                                     bands=render_threads(), map_bands=map_in_bands)
     yield_map = beam_blur(signal, settings.blur_sigma_px)
     image = acquire_image(yield_map, settings, generator, margin=margin)
     inner = (slice(margin, margin + height), slice(margin, margin + width))
