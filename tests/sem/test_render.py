@@ -405,6 +405,27 @@ def test_pixel_integration_in_bands_changes_nothing(fork, monkeypatch):
     assert not np.array_equal(one, value)
 
 
+def test_pixel_integration_shades_each_point_once():
+    """Neighbouring pixels integrated along the same axis share their end samples: every
+    point is shaded once, and the ray count says how many were."""
+    from semrecon.sem.antialias import integrate_pixels
+
+    edge = _step_shade(3.37)
+    points = []
+
+    def shade(u, v):
+        points.extend(zip(u.tolist(), v.tolist(), strict=True))
+        return edge(u, v)
+
+    u = np.tile(np.arange(8.0), (3, 1))
+    value, kind, depth = edge(u, np.zeros_like(u))
+    result, rays = integrate_pixels(value, kind, depth, shade)
+    assert rays == len(points) == len(set(points))
+    # pixels 3 and 4 (both beside the edge) share the sample at u = 3.5 of each row
+    assert (3.5, 1.0) in points
+    assert np.allclose(result[1], np.clip(3.37 - (np.arange(8.0) - 0.5), 0, 1), atol=1 / 128)
+
+
 def test_textured_top_edge_has_no_isolated_bright_spots():
     """The top edge of Ding's textured cube under the central camera (no blur, no noise).
 

@@ -45,6 +45,8 @@ _DEPTH_SLACK = 2.0
 #: Fewer pixels than this per band are integrated in one (a band's start-up would
 #: dominate).
 _MIN_BAND_PIXELS = 256
+#: Bands take interleaved blocks of this many pixel rows (or columns).
+_BAND_BLOCK_PX = 8
 
 
 def _depth_jump(depth_a: np.ndarray, depth_b: np.ndarray, width_px) -> np.ndarray:
@@ -186,7 +188,10 @@ def integrate_pixels(
                                    threshold=threshold)
 
     count = max(1, min(int(bands), rows.size // _MIN_BAND_PIXELS))
-    parts = [np.arange(band, rows.size, count) for band in range(count)]
+    # blocks of rows (pixels integrated along u) or of columns (along v), interleaved:
+    # neighbours that share an end sample stay in one band, which shades it once
+    block = np.where(axis_u == 1, rows, cols) // _BAND_BLOCK_PX
+    parts = [np.flatnonzero(block % count == band) for band in range(count)]
     if count == 1 or map_bands is None:
         outcomes = [integrate(part) for part in parts]
     else:
@@ -217,9 +222,17 @@ def _integrate_selected(signal, kind, depth, shade: ShadePoints, rows: np.ndarra
     others[centre] = False
     u = cols[:, None] + axis_u[:, None] * position
     v = rows[:, None] + axis_v[:, None] * position
-    values[:, others], kinds[:, others], depths[:, others] = _shade(shade, u[:, others],
-                                                                    v[:, others])
-    rays = int(others.sum() * rows.size)
+    # The ends of neighbouring pixels integrated along the same axis coincide (u = c + ½
+    # of one is u = (c + 1) − ½ of the next): each such point is shaded once.
+    u_first, v_first = u[:, others].ravel(), v[:, others].ravel()
+    grid = 2 * samples  # the samples lie on a grid of 1 / (2 · samples) px
+    key = (np.rint(grid * v_first).astype(np.int64) + grid) * (grid * (signal.shape[1] + 2))
+    key += np.rint(grid * u_first).astype(np.int64) + grid
+    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    shaded = _shade(shade, u_first[first], v_first[first])
+    inverse = inverse.reshape(rows.size, samples)
+    values[:, others], kinds[:, others], depths[:, others] = (part[inverse] for part in shaded)
+    rays = int(first.size)
 
     pixel = np.repeat(np.arange(rows.size), samples)
     a = np.tile(offsets[:-1], rows.size)
