@@ -133,6 +133,54 @@ def dataset_settings(root: Path) -> dict:
             "acquired_from": source}
 
 
+def truth_anchors_px(root: Path) -> np.ndarray | None:
+    """The simulator's true anchor (u₀, v₀) of every frame in this dataset's pixels, or None.
+
+    The acquisition records it in the full frame; each preprocessing step that cropped
+    (``extra.preprocess.crop_box``, followed back through ``metadata.preprocess.source``)
+    moved the origin.
+    """
+    dataset = read_dataset(root, check_files=False)
+    truth = [(f.extra or {}).get("truth", {}).get("anchor_px") for f in dataset.frames]
+    if any(t is None for t in truth):
+        return None
+    offset = np.zeros((len(truth), 2))
+    step = dataset
+    while step is not None:
+        for i, frame in enumerate(step.frames[:len(truth)]):
+            box = ((frame.extra or {}).get("preprocess") or {}).get("crop_box")
+            if box:
+                offset[i] += box[:2]
+        source = ((step.metadata or {}).get("preprocess") or {}).get("source")
+        step = (read_dataset(source, check_files=False)
+                if source and (Path(source) / "dataset.json").is_file() else None)
+    return np.asarray(truth, dtype=float) - offset
+
+
+def anchor_errors(data: Path, run_dir: Path) -> dict | None:
+    """The training views' anchors against the truth (px), as recorded and as trained with.
+
+    RMS per axis (u, v) and the mean, over the training frames; "trained" adds the run's
+    learnt (or re-tracked) shifts. None for data without a true anchor.
+    """
+    truth = truth_anchors_px(data)
+    if truth is None:
+        return None
+    info = json.loads((run_dir / "run.json").read_text())
+    dataset = read_dataset(data, check_files=False)
+    frames = info["train_frames"]
+    recorded = np.array([dataset.frames[i].anchor_px for i in frames]) - truth[frames]
+    shifts = info.get("anchor_shifts_px") or {}
+    trained = recorded + np.array([shifts.get(str(i), [0.0, 0.0]) for i in frames])
+
+    def summary(error):
+        return {"rms_px": np.sqrt(np.mean(np.square(error), axis=0)).tolist(),
+                "mean_px": error.mean(0).tolist(),
+                "rms_about_mean_px": error.std(0).tolist()}
+
+    return {"frames": len(frames), "recorded": summary(recorded), "trained": summary(trained)}
+
+
 def run_case(case: str, args, previous: dict | None = None) -> dict:
     import torch
 
@@ -155,8 +203,16 @@ def run_case(case: str, args, previous: dict | None = None) -> dict:
     probe_settings = {} if model == "grid" else {"probe_rays": 1024, "probe_seconds": 60.0}
     # --voxel-px: the grid's finest voxel (a 60 µm tube fills 15 M voxels of 1 px, 23× the
     # cantilever's, and its grid work and 2.9 GB checkpoints then dominate the iterations)
-    grid_settings = ({"voxel_px": args.voxel_px}
-                     if model == "grid" and args.voxel_px is not None else {})
+    grid_settings = {}
+    if model == "grid":
+        if args.voxel_px is not None:
+            grid_settings["voxel_px"] = args.voxel_px
+        if args.anchor_lr is not None:
+            grid_settings["anchor_lr"] = args.anchor_lr
+        if args.init_alpha is not None:
+            # --init-alpha: a denser start puts the first surface where the hull is, and the
+            # rays stop there (the nanotube's body: 47 → 18 samples per ray at 2 px voxels).
+            grid_settings["init_alpha"] = args.init_alpha
     train_config = TrainConfig(model=model, loss=loss, minutes=args.minutes, threads=2,
                                **probe_settings, **retrack, **grid_settings)
     if args.eval_only:  # re-score a finished run of an earlier call
@@ -206,6 +262,7 @@ def run_case(case: str, args, previous: dict | None = None) -> dict:
         "completeness_um": geometry.get("completeness_um"), "fscore": geometry.get("fscore"),
         "tau_um": geometry.get("tau_um", args.tau_um), "geometry_note": geometry.get("error"),
         "eval_dir": str(run_dir / "eval"),
+        "training_anchor_error": anchor_errors(data, run_dir),
     }
 
 
@@ -378,6 +435,12 @@ def main() -> None:
                         help="held-out views scored for nanonerf (default 1: minutes each)")
     parser.add_argument("--voxel-px", type=float, default=None,
                         help="the grid model's finest voxel (px; default the model's, 1)")
+    parser.add_argument("--init-alpha", type=float, default=None,
+                        help="the grid model's initial opacity of one coarsest voxel inside "
+                             "the hull (default the model's, 0.9)")
+    parser.add_argument("--anchor-lr", type=float, default=None,
+                        help="the grid model's anchor refinement (px per step; default the "
+                             "model's, 0: off)")
     parser.add_argument("--tau-um", type=float, default=1.0, help="F-score threshold (µm)")
     parser.add_argument("--psnr-goal", type=float, default=28.0)
     parser.add_argument("--cantilever", type=Path, default=DATA["cantilever"])

@@ -1,5 +1,7 @@
 """The sparse voxel grid: exact trilinear lookups, their gradient, lazy Adam, re-gridding."""
 
+import math
+
 import torch
 
 from semrecon.nerf.fields.grid import LazyRowAdam, VoxelGridField
@@ -79,3 +81,33 @@ def test_only_corners_of_occupied_cells_are_stored_and_regrid_keeps_a_linear_fie
     flat, positions = _vertex_positions(new)
     assert torch.allclose(new.density[new.row_of_vertex[flat], 0], positions.sum(-1), atol=1e-5)
     assert float(new.cell_max_alpha(0.1).max()) > 0
+
+
+def test_lookup_gradient_in_the_sample_positions_matches_the_plain_formula():
+    """The anchor refinement differentiates the lookups in the points: d/dp of the trilinear
+    interpolant, through the weights, as autograd gives it for the plain formula."""
+    field = _field()
+    table = torch.randn(field.rows, 3, dtype=torch.float64)
+    points = (torch.rand(50, 3, dtype=torch.float64) * 0.5 - 0.25).requires_grad_()
+    upstream = torch.randn(50, 3, dtype=torch.float64)
+    rows, weights = field.corners(points)
+    (VoxelGridField.interpolate(table, rows, weights) * upstream).sum().backward()
+    reference = points.detach().clone().requires_grad_()
+    rows_ref, weights_ref = field.corners(reference)
+    ((table[rows_ref] * weights_ref[..., None]).sum(1) * upstream).sum().backward()
+    assert torch.allclose(points.grad, reference.grad)
+    assert points.grad.abs().sum() > 0
+
+
+def test_hidden_cells_are_those_no_ray_reaches_above_the_termination():
+    """Uniform σ with σ·voxel = 1 on a 20³ lattice (outside it: empty): a cell is hidden
+    once a neighbourhood of k cells, with (k − ½)·σ·voxel ≥ −ln(10⁻³) (k = 8), fits inside
+    the lattice round it — the 4³ cells 8…11 on every axis, and no other."""
+    field = _field(resolution=(20, 20, 20), voxel=0.25)
+    wanted = 1.0 / (field.lattice.voxel * field.density_scale)  # softplus(raw) for σ·voxel = 1
+    field.density[1:, 0] = math.log(math.expm1(wanted))
+    hidden = field.hidden_cells(1e-3, max_depth_cells=16)
+    expected = torch.zeros(20, 20, 20, dtype=torch.bool)
+    expected[8:12, 8:12, 8:12] = True
+    assert torch.equal(hidden, expected)
+    assert not field.hidden_cells(1e-3, max_depth_cells=7).any()  # k = 8 is needed

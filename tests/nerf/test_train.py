@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 import torch
 
@@ -9,8 +10,9 @@ from semrecon.core.errors import CheckpointError, ConfigError
 from semrecon.metrics.image import psnr
 from semrecon.nerf.checkpoint import CHECKPOINT_FILE, load_checkpoint
 from semrecon.nerf.config import TrainConfig
+from semrecon.nerf.retrack import anchor_axes_scene
 from semrecon.nerf.run import load_run
-from semrecon.nerf.scene import load_target
+from semrecon.nerf.scene import SceneBox, load_target
 from semrecon.nerf.train import train_run
 
 from .synthetic import make_rotation_dataset
@@ -113,3 +115,48 @@ def test_retracking_finds_a_misrecorded_anchor(tmp_path):
     assert len(result.history["retrack"]) == 2 and len(shifts) == 8
     assert shifts["3"][1] < -0.25  # moved back towards the true anchor
     assert max(abs(v) for key, shift in shifts.items() if key != "3" for v in shift) < 0.2
+
+
+def test_anchor_refinement_learns_misrecorded_anchors(tmp_path):
+    dataset = make_rotation_dataset(tmp_path / "ds", size=24, views=8, split=["train"] * 8)
+    record = json.loads((dataset.root / "dataset.json").read_text())
+    # The images stay; two records are off along the axis's image direction (v here; the
+    # nanotube's tracker errs along its axis too).
+    recorded_error = np.zeros((8, 2))
+    recorded_error[3, 1], recorded_error[5, 1] = 0.7, -0.5
+    for index in (3, 5):
+        record["frames"][index]["anchor_px"][1] += recorded_error[index, 1]
+    (dataset.root / "dataset.json").write_text(json.dumps(record))
+    config = TrainConfig(iters=200, **{**TINY, "anchor_lr": 0.02, "box_margin_px": 0})
+    train_run(dataset.root, tmp_path / "run", config)
+    shifts = json.loads((tmp_path / "run" / "run.json").read_text())["anchor_shifts_px"]
+    learnt = np.array([shifts[str(i)] for i in range(8)])
+    # What a translation δ of the whole scene does to each view's anchor (px per scene unit)
+    scale = SceneBox(*dataset.bounds_nm).scale_nm
+    basis = np.stack([-np.linalg.pinv(anchor_axes_scene(dataset, i, scale).T)
+                      for i in range(8)])
+
+    def without_translation(error):  # a translation of the whole scene changes no loss
+        fit = np.linalg.lstsq(basis.reshape(16, 3), error.reshape(16), rcond=None)[0]
+        return error - basis @ fit
+
+    assert np.allclose(without_translation(learnt), learnt, atol=1e-4)
+
+    def spread(error):
+        return float(np.sqrt(np.mean(np.square(without_translation(error)), axis=0))[1])
+
+    assert spread(recorded_error + learnt) < 0.6 * spread(recorded_error)
+    assert learnt[3, 1] < -0.25 and learnt[5, 1] > 0.2
+    assert float(np.sqrt(np.mean(np.square(learnt[:, 0])))) < 0.2  # u was right all along
+
+
+def test_anchor_refinement_resumes_and_is_refused_beside_retracking(two_views, tmp_path):
+    config = TrainConfig(iters=40, **{**TINY, "anchor_lr": 0.02})
+    train_run(two_views.root, tmp_path / "a", config)
+    train_run(two_views.root, tmp_path / "b", config, stop_after_iterations=25)
+    train_run(two_views.root, tmp_path / "b", config, resume=True)
+    shifts = [json.loads((tmp_path / name / "run.json").read_text())["anchor_shifts_px"]
+              for name in ("a", "b")]
+    assert shifts[0] == shifts[1] and any(v != 0 for s in shifts[0].values() for v in s)
+    with pytest.raises(ConfigError, match="choose one"):
+        TrainConfig(anchor_lr=0.02, retrack_at=(0.5,))

@@ -101,6 +101,10 @@ class TrainConfig:
     prune_alpha: float = option(1e-3, "grid: cells whose opacity bound falls below this are "
                                 "pruned from the occupancy grid at each growth")
     termination: float = option(1e-3, "grid: stop a ray once its transmittance is below this")
+    anchor_lr: float = option(0.0, "grid: learn a shift (px) of every training view's "
+                              "anchor (u0, v0) with the field, at this Adam learning rate "
+                              "(px per step, decayed with the voxels'; affine cameras); 0: "
+                              "keep the recorded anchors")
     retrack_at: tuple[float, ...] = option((), "grid: fractions of training at which every "
                                            "training view's anchor is re-tracked against the "
                                            "model's rendering (sub-pixel, at most 2 px) and "
@@ -127,6 +131,11 @@ class TrainConfig:
                               f"{self.growth_at}.")
         if any(not 0 < r < 1 for r in self.retrack_at):
             raise ConfigError(f"retrack_at must be fractions in (0, 1), got {self.retrack_at}.")
+        if not self.anchor_lr >= 0:
+            raise ConfigError(f"anchor_lr must be 0 or more, got {self.anchor_lr!r}.")
+        if self.anchor_lr > 0 and self.retrack_at:
+            raise ConfigError("anchor_lr and retrack_at both move the training views' "
+                              "anchors; choose one.")
         if self.hull_votes < 1:
             raise ConfigError(f"hull_votes must be at least 1, got {self.hull_votes!r}.")
         if self.box_margin_px < 0:

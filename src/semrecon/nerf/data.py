@@ -84,11 +84,13 @@ def _concat(parts: list[RayBatch]) -> RayBatch:
     if not parts:
         empty = torch.zeros((0, 3))
         return RayBatch(empty, empty.clone(), torch.zeros(0), torch.zeros(0), torch.zeros(0))
+    views = (torch.cat([p.views for p in parts])
+             if all(p.views is not None for p in parts) else None)
     return RayBatch(torch.cat([p.origins for p in parts]),
                     torch.cat([p.directions for p in parts]),
                     torch.cat([p.lengths for p in parts]),
                     torch.cat([p.targets for p in parts]),
-                    torch.cat([p.masks for p in parts]))
+                    torch.cat([p.masks for p in parts]), views)
 
 
 def _hull(dataset, config, box, train, silhouettes, pixel_nm):
@@ -137,8 +139,10 @@ def prepare_scene(dataset: Dataset, config: TrainConfig, *, seed: int = 0) -> Tr
             mask = torch.from_numpy(silhouette.reshape(-1).astype(np.float32))
         else:
             keep = torch.ones_like(keep)  # NanoNeRF trains on every pixel (misses render 0)
+        count = int(keep.sum())
         parts.append(RayBatch(rays.origins[keep], rays.directions[keep], rays.lengths[keep],
-                              target[keep], mask[keep]))
+                              target[keep], mask[keep],
+                              torch.full((count,), position, dtype=torch.long)))
         frame_rows.append((index, start, start + len(parts[-1])))
         start += len(parts[-1])
     probe = _probe_rays(dataset, test, box, clip, config, seed)

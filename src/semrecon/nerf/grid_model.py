@@ -12,6 +12,14 @@ One training step (``GridModel.train_step``):
    rows only;
 4. a lazy Adam updates those rows; the view head has its own Adam.
 
+With ``anchor_lr`` > 0 the training views' anchors (u₀, v₀) are learnt too: each view's rays
+move by J's image axes times a per-view shift (px), and the loss's gradient reaches the
+shift through the sample positions (the trilinear weights are differentiable in them) —
+pose refinement in the manner of BARF (Lin et al. 2021), here only the two parameters the
+affine camera's tracker measures (eq. 9's principal point). The part of the shifts that a
+translation of the whole scene would explain is removed, so the recorded anchors keep fixing
+the frame.
+
 Coarse to fine: the voxels halve at the fractions ``growth_at`` of training; each time the
 field is re-sampled and the occupancy grid is pruned where the learned density is empty.
 """
@@ -19,6 +27,7 @@ field is re-sampled and the occupancy grid is pruned where the learned density i
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import torch
 
@@ -47,6 +56,9 @@ _EDGES = torch.tensor([(a, b) for a in range(8) for b in range(8)
 TV_CELLS = 8192
 #: Samples whose rendering weight is below this get no intensity (DVGO's fast_color_thres).
 COLOUR_THRESHOLD = 1e-4
+#: How deep (cells) :meth:`~semrecon.nerf.fields.grid.VoxelGridField.hidden_cells` looks
+#: for cells that no ray reaches, pruned at each growth.
+HIDDEN_DEPTH_CELLS = 16
 
 
 class GridModel:
@@ -69,7 +81,7 @@ class GridModel:
 
     def __init__(self, config: TrainConfig, hull: OccupancyGrid, pixel_scene: float,
                  generator: torch.Generator, device: torch.device, *,
-                 intensity_init: float = 0.5):
+                 intensity_init: float = 0.5, anchor_axes: torch.Tensor | None = None):
         self.config = config
         self.device = device
         self.generator = generator
@@ -93,6 +105,12 @@ class GridModel:
         level = min(max(intensity_init, 0.02), 0.98)
         self.field.features[1:, 0] = math.log(level / (1.0 - level)) / intensity_logit_scale(
             self.head)
+        # anchor_axes (views, 2, 3): how a view's ray origins move per pixel of Δu₀ and Δv₀.
+        self.anchor_axes = None if anchor_axes is None else anchor_axes.to(device)
+        self.anchor_shift = None
+        if config.anchor_lr > 0 and anchor_axes is not None:
+            self.anchor_shift = torch.zeros((len(anchor_axes), 2), device=device,
+                                            requires_grad=True)
         self._make_optimisers()
 
     # ----------------------------------------------------------------- schedule
@@ -114,6 +132,39 @@ class GridModel:
         parameters = list(self.head.parameters())
         self.head_optimiser = (torch.optim.Adam(parameters, lr=1e-3, betas=(0.9, 0.999))
                                if parameters else None)
+        self.anchor_optimiser = (None if self.anchor_shift is None else torch.optim.Adam(
+            [self.anchor_shift], lr=self.config.anchor_lr, betas=(0.9, 0.999)))
+
+    def anchor_shifts_px(self) -> torch.Tensor | None:
+        """The learnt anchor shifts (views, 2) in pixels, without their gauge part; ``None``
+        if not learnt.
+
+        Moving the whole specimen by δ moves every view's image by the same 3-D δ, which
+        the anchors' shifts could mimic without changing any loss; that part (the shifts'
+        least-squares fit by a translation, :meth:`_translation_images`) is removed, so the
+        recorded anchors keep fixing the frame — and the held-out views, which keep their
+        recorded anchors, stay in it.
+        """
+        if self.anchor_shift is None or self.anchor_axes is None:  # axes: training only
+            return None
+        basis = self._translation_images()  # (views, 2, 3)
+        normal = torch.einsum("vij,vik->jk", basis, basis)
+        moment = torch.einsum("vij,vi->j", basis, self.anchor_shift)
+        translation = torch.linalg.solve(normal, moment)
+        return self.anchor_shift - basis @ translation
+
+    def _translation_images(self) -> torch.Tensor:
+        """Per view, the anchor shift (px) that mimics a translation of the scene by δ
+        (scene units): (views, 2, 3), the pseudo-inverse of the view's anchor axes with the
+        sign of moving the scene rather than the rays."""
+        return -torch.linalg.pinv(self.anchor_axes.transpose(1, 2))
+
+    def _anchor_offset(self, views: torch.Tensor | None) -> torch.Tensor | None:
+        """Each ray's origin offset (B, 3) from its view's anchor shift (with its gradient)."""
+        if self.anchor_shift is None or self.anchor_axes is None or views is None:
+            return None
+        shift = self.anchor_shifts_px()[views]
+        return (shift[:, :, None] * self.anchor_axes[views]).sum(1)
 
     def learning_rates(self, progress: float) -> tuple[float, float]:
         """(voxel lr, head lr), decayed exponentially to a tenth over training (DVGO)."""
@@ -130,6 +181,9 @@ class GridModel:
     def grow(self) -> None:
         """Halve the voxels: prune empty cells, re-sample the field, reset its Adam moments."""
         alive = self.field.cell_max_alpha(self.step_length) > self.config.prune_alpha
+        # Also the interior, which early termination keeps every ray from reaching: the
+        # rays then no longer march through a thick specimen's body.
+        alive &= ~self.field.hidden_cells(self.config.termination, HIDDEN_DEPTH_CELLS)
         alive = self.occupancy.intersect(alive).dilated(1)
         self.stage += 1
         hull = self._hull_at_stage(self.stage)
@@ -175,9 +229,19 @@ class GridModel:
             for group in self.head_optimiser.param_groups:
                 group["lr"] = head_lr
             self.head_optimiser.zero_grad(set_to_none=True)
+        offset = self._anchor_offset(batch.views)
+        if offset is not None:
+            for group in self.anchor_optimiser.param_groups:
+                group["lr"] = self.config.anchor_lr * grid_lr / self.learning_rates(0.0)[0]
+            self.anchor_optimiser.zero_grad(set_to_none=True)
+            batch = replace(batch, origins=batch.origins + offset.detach())
         with torch.no_grad():
             samples, rows, weights, coloured = self._march(batch, True)
             unique, inverse = self.field.unique_rows(rows)
+        if offset is not None:
+            # The same samples, now differentiable in the shift (their value is unchanged).
+            moved = samples.points + (offset - offset.detach())[samples.ray]
+            weights = self.field.corners(moved)[1]
         density = self.field.density.index_select(0, unique).requires_grad_()
         features = self.field.features.index_select(0, unique).requires_grad_()
         raw = VoxelGridField.interpolate(density, inverse, weights)
@@ -215,6 +279,8 @@ class GridModel:
                                      [grid_lr, grid_lr])
         if self.head_optimiser is not None:
             self.head_optimiser.step()
+        if offset is not None:
+            self.anchor_optimiser.step()
         with torch.no_grad():
             mse = (result.intensity - batch.targets).square().mean()
         return {"loss": float(loss.detach()), "mse": float(mse),
@@ -251,6 +317,10 @@ class GridModel:
                                else self.head_optimiser.state_dict()),
             "grid_optimiser": {k: v if not isinstance(v, list) else [t.cpu() for t in v]
                                for k, v in self.grid_optimiser.state_dict().items()},
+            "anchor_shift": (None if self.anchor_shift is None
+                             else self.anchor_shift.detach().cpu()),
+            "anchor_optimiser": (None if self.anchor_optimiser is None
+                                 else self.anchor_optimiser.state_dict()),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -261,7 +331,20 @@ class GridModel:
                                        state["occupancy"]["occupied"].to(self.device))
         self.field = VoxelGridField.from_state_dict(state["field"], device=self.device)
         self.head.load_state_dict(state["head"])
+        shift = state.get("anchor_shift")
+        if shift is None and self.anchor_shift is not None:
+            raise ValueError("the checkpoint holds no anchor shifts but anchor_lr > 0")
+        unexpected = self.anchor_shift is None and self.anchor_axes is not None
+        misfit = self.anchor_shift is not None and shift is not None and (
+            shift.shape != self.anchor_shift.shape)
+        if shift is not None and (unexpected or misfit):
+            raise ValueError("the checkpoint's anchor shifts do not fit this run's views and "
+                             "anchor_lr")
+        if shift is not None:
+            self.anchor_shift = shift.to(self.device).clone().requires_grad_()
         self._make_optimisers()
+        if self.anchor_optimiser is not None and state.get("anchor_optimiser") is not None:
+            self.anchor_optimiser.load_state_dict(state["anchor_optimiser"])
         if self.head_optimiser is not None:
             self.head_optimiser.load_state_dict(state["head_optimiser"])
         self.grid_optimiser.load_state_dict(state["grid_optimiser"])

@@ -23,6 +23,9 @@ class RayBatch:
         Pixel intensities in [0, 1].
     masks : tensor (B,) or None
         The silhouette at each ray's pixel: 1 specimen, 0 background, −1 unknown.
+    views : tensor (B,) of int64 or None
+        For training rays, the position of the ray's frame among the training frames (the
+        grid model's anchor refinement moves each view's rays together).
     """
 
     origins: torch.Tensor
@@ -30,13 +33,15 @@ class RayBatch:
     lengths: torch.Tensor
     targets: torch.Tensor | None = None
     masks: torch.Tensor | None = None
+    views: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.origins.shape[0])
 
     def _map(self, fn) -> RayBatch:
         return RayBatch(*(None if value is None else fn(value) for value in (
-            self.origins, self.directions, self.lengths, self.targets, self.masks)))
+            self.origins, self.directions, self.lengths, self.targets, self.masks,
+            self.views)))
 
     def slice(self, start: int, stop: int) -> RayBatch:
         return self._map(lambda value: value[start:stop])

@@ -29,6 +29,7 @@ from semrecon.core.atomic import atomic_write_json
 from semrecon.core.dataset import read_dataset
 from semrecon.core.errors import CheckpointError, ConfigError
 from semrecon.core.progress import progress
+from semrecon.core.records import AffineCamera
 from semrecon.metrics.image import psnr_from_mse
 from semrecon.nerf.checkpoint import (
     CHECKPOINT_FILE,
@@ -41,7 +42,7 @@ from semrecon.nerf.data import TrainingScene, prepare_scene
 from semrecon.nerf.grid_model import GridModel
 from semrecon.nerf.model import RadianceModel, RayBatch
 from semrecon.nerf.nanonerf import NanoNerfModel
-from semrecon.nerf.retrack import apply_shifts, retrack_training_views
+from semrecon.nerf.retrack import anchor_axes_scene, apply_shifts, retrack_training_views
 
 __all__ = ["RUN_FILE", "TrainResult", "build_model", "render_batch", "select_device",
            "train_run"]
@@ -65,8 +66,17 @@ def build_model(config: TrainConfig, scene: TrainingScene, dataset, generator,
                 device) -> RadianceModel:
     """The model named by ``config.model``, freshly initialised."""
     if config.model == "grid":
+        axes = None
+        if config.anchor_lr > 0:
+            if not isinstance(dataset.camera, AffineCamera):
+                raise ConfigError("anchor_lr needs an affine camera (a central camera's "
+                                  f"anchor is not a free translation); {dataset.root} has a "
+                                  f"{type(dataset.camera).__name__}.")
+            axes = torch.as_tensor(np.stack([
+                anchor_axes_scene(dataset, index, scene.box.scale_nm)
+                for index, _, _ in scene.frame_rows]), dtype=torch.float32)
         return GridModel(config, scene.hull, scene.pixel_scene, generator, device,
-                         intensity_init=scene.foreground_mean)
+                         intensity_init=scene.foreground_mean, anchor_axes=axes)
     specimen = (dataset.specimen or {}).get("name")
     learning_rate = config.lr if config.lr is not None else paper_learning_rate(
         specimen, config.loss)
@@ -257,6 +267,11 @@ def train_run(dataset_dir: str | os.PathLike, run_dir: str | os.PathLike,
         if value is not None:
             history["probe"].append({"iteration": iteration, "time_s": elapsed, "psnr": value})
     save()
+    learnt = model.anchor_shifts_px() if config.model == "grid" else None
+    if learnt is not None:  # the anchor refinement's shifts, px, per training frame
+        learnt = learnt.detach().cpu().numpy()
+        anchor_shifts = {index: learnt[position].tolist()
+                         for position, (index, _, _) in enumerate(scene.frame_rows)}
     run_info.update(status="done" if done else "interrupted", iterations=iteration,
                     train_seconds=elapsed,
                     anchor_shifts_px={str(k): v for k, v in sorted(anchor_shifts.items())})

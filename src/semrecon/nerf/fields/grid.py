@@ -41,24 +41,30 @@ class _TrilinearRows(torch.autograd.Function):
 
     ``embedding_bag`` is PyTorch's fast kernel for the forward pass; its own backward sorts
     the indices, so the gradient is accumulated with ``index_add_`` on a channel-major copy,
-    which measured several times faster on the CPU.
+    which measured several times faster on the CPU. The weights get a gradient only when
+    they need one (the sample positions of the anchor refinement).
     """
 
     @staticmethod
     def forward(ctx, table, rows, weights):
-        ctx.save_for_backward(rows, weights)
-        ctx.table_rows = table.shape[0]
+        ctx.save_for_backward(table, rows, weights)
         return F.embedding_bag(rows, table, per_sample_weights=weights, mode="sum")
 
     @staticmethod
     def backward(ctx, grad_output):
-        rows, weights = ctx.saved_tensors
-        channels = grad_output.shape[1]
-        grad = torch.zeros(channels, ctx.table_rows, dtype=grad_output.dtype,
-                           device=grad_output.device)
-        spread = grad_output.T[:, :, None] * weights[None]  # (C, P, 8)
-        grad.index_add_(1, rows.reshape(-1), spread.reshape(channels, -1))
-        return grad.T, None, None
+        table, rows, weights = ctx.saved_tensors
+        grad_table = grad_weights = None
+        if ctx.needs_input_grad[0]:
+            channels = grad_output.shape[1]
+            grad_table = torch.zeros(channels, table.shape[0], dtype=grad_output.dtype,
+                                     device=grad_output.device)
+            spread = grad_output.T[:, :, None] * weights[None]  # (C, P, 8)
+            grad_table.index_add_(1, rows.reshape(-1), spread.reshape(channels, -1))
+            grad_table = grad_table.T
+        if ctx.needs_input_grad[2]:
+            # d/dw_k of Σ_k w_k table[row_k] · g = table[row_k] · g
+            grad_weights = (table[rows] * grad_output[:, None, :]).sum(-1)
+        return grad_table, None, grad_weights
 
 
 class ViewHead(nn.Module):
@@ -213,10 +219,14 @@ class VoxelGridField:
     # ---------------------------------------------------------------------- lookups
 
     def corners(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Table rows (P, 8) and trilinear weights (P, 8) of points (P, 3) in scene units."""
+        """Table rows (P, 8) and trilinear weights (P, 8) of points (P, 3) in scene units.
+
+        The weights are differentiable with respect to ``points`` (the rows are not).
+        """
         cells = self.lattice.cell_coordinates(points)
         resolution = torch.tensor(self.lattice.resolution, device=points.device)
-        base = torch.minimum(cells.floor().clamp_min(0.0), (resolution - 1).to(cells.dtype))
+        base = torch.minimum(cells.detach().floor().clamp_min(0.0),
+                             (resolution - 1).to(cells.dtype))
         fraction = (cells - base).clamp(0.0, 1.0)
         vertex = (base.long() * self._vertex_strides).sum(-1)[:, None] + self._corner_offsets
         fx, fy, fz = fraction.unbind(-1)
@@ -266,6 +276,38 @@ class VoxelGridField:
         raw = self.density[self.row_of_vertex, 0].reshape(self.vertex_shape)
         corner_max = F.max_pool3d(raw[None, None], kernel_size=2, stride=1)[0, 0]
         return -torch.expm1(-self.sigma_from_raw(corner_max) * step)
+
+    @torch.no_grad()
+    def hidden_cells(self, termination: float, max_depth_cells: int) -> torch.Tensor:
+        """Per cell, whether no ray from outside can reach it with transmittance above
+        ``termination``: it lies deep enough in dense material.
+
+        A ray from outside the (2k + 1)³ cells round a cell to the cell itself runs at least
+        k voxels through them; sampled at half-voxel steps it has at least 2k − 1 samples
+        there, each of density at least the neighbourhood's smallest σ (trilinear
+        interpolation never falls below its corners; softplus is monotonic), so its
+        transmittance is below exp(−(k − ½) σ_min voxel). A cell is hidden if that bound is
+        below ``termination`` for some k ≤ ``max_depth_cells``. Such cells only ever hold
+        samples that early termination drops: pruning them changes no rendering, but rays
+        no longer march through a thick specimen's body. Cells outside the lattice count as
+        empty.
+        """
+        raw = self.density[self.row_of_vertex, 0].reshape(self.vertex_shape)
+        corner_min = -F.max_pool3d(-raw[None, None], kernel_size=2, stride=1)
+        neighbourhood = self.sigma_from_raw(corner_min)
+        needed = -math.log(termination) / self.lattice.voxel
+        hidden = torch.zeros(neighbourhood.shape[2:], dtype=torch.bool, device=raw.device)
+        for depth in range(1, int(max_depth_cells) + 1):
+            # Grow the neighbourhood by one cell: a separable minimum over 3 cells per axis.
+            for axis in range(3):
+                size = [1, 1, 1]
+                size[axis] = 3
+                padding = [0, 0, 0, 0, 0, 0]
+                padding[4 - 2 * axis:6 - 2 * axis] = [1, 1]
+                neighbourhood = -F.max_pool3d(-F.pad(neighbourhood, padding, value=0.0),
+                                              kernel_size=size, stride=1)
+            hidden |= neighbourhood[0, 0] * (depth - 0.5) >= needed
+        return hidden
 
     @torch.no_grad()
     def regrid(self, lattice: Lattice, occupancy: OccupancyGrid, *,
