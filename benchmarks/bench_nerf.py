@@ -266,6 +266,32 @@ def run_case(case: str, args, previous: dict | None = None) -> dict:
     }
 
 
+def remeasure_geometry(case: str, args, previous: dict) -> dict:
+    """Only the mesh of a finished case again (``--geometry-only``): Chamfer and F-score
+    after a change to the meshing; everything else of the stored figures is kept."""
+    from semrecon.nerf.config import EvalConfig
+    from semrecon.nerf.evaluate import _geometry
+    from semrecon.nerf.run import load_run
+
+    entry = dict(previous[case])
+    run = load_run(args.work / case.replace(":", "_"))
+    fast = entry["model"] == "grid"
+    config = EvalConfig(mesh_voxel_px=1.0 if fast else 8.0, tau_um=args.tau_um)
+    out = run.root / "eval"
+    started = time.perf_counter()
+    geometry = _geometry(run, config, out) or {}
+    metrics_path = out / "metrics.json"
+    if metrics_path.is_file():
+        metrics = json.loads(metrics_path.read_text())
+        metrics["geometry"] = geometry
+        atomic_write_json(metrics_path, metrics)
+    entry.update({k: geometry.get(k) for k in ("chamfer_um", "accuracy_um",
+                                               "completeness_um", "fscore")})
+    entry["geometry_note"] = geometry.get("error")
+    entry["geometry_remeasured_s"] = time.perf_counter() - started
+    return entry
+
+
 def run_pollen(args) -> dict:
     """Real data: train on six of the seven registered pollen tilts, predict the 0° view.
 
@@ -455,6 +481,9 @@ def main() -> None:
                         help="finest voxel of the pollen case (px; default 4)")
     parser.add_argument("--eval-only", action="store_true",
                         help="re-evaluate the finished runs of the cases (no training)")
+    parser.add_argument("--geometry-only", action="store_true",
+                        help="re-measure only the meshes (Chamfer, F-score) of the finished "
+                             "runs of the cases")
     parser.add_argument("--table-only", action="store_true",
                         help="print the table of --json and run nothing")
     args = parser.parse_args()
@@ -475,8 +504,11 @@ def main() -> None:
         args.work.mkdir(parents=True, exist_ok=True)
         for case in cases:
             print(f"== {case}: {args.minutes:g} min of training", flush=True)
-            stored[case] = (run_pollen(args) if case == POLLEN_CASE
-                            else run_case(case, args, stored))
+            if args.geometry_only:
+                stored[case] = remeasure_geometry(case, args, stored)
+            else:
+                stored[case] = (run_pollen(args) if case == POLLEN_CASE
+                                else run_case(case, args, stored))
             if args.json:  # merge with what other processes wrote meanwhile
                 latest = (json.loads(args.json.read_text()).get("cases", {})
                           if args.json.is_file() else {})

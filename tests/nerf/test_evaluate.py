@@ -3,6 +3,7 @@
 import numpy as np
 import scipy.ndimage as ndi
 
+from semrecon.nerf.evaluate import fill_enclosed_voids
 from semrecon.nerf.retrack import image_shift_px
 
 
@@ -17,3 +18,17 @@ def test_lucas_kanade_steps_recover_a_sub_pixel_shift():
         found = found + image_shift_px(moving, fixed)
     assert np.allclose(found, true, atol=0.02)
     assert np.allclose(image_shift_px(image, image), 0.0, atol=1e-9)
+
+
+def test_enclosed_voids_are_filled_and_open_ones_kept():
+    """A shell round a cavity (no ray reaches it): the cavity is filled; a cup whose hollow
+    reaches the border keeps it."""
+    z, y, x = np.mgrid[:21, :21, :21] - 10.0
+    radius = np.sqrt(x * x + y * y + z * z)
+    shell = np.where((radius <= 8) & (radius >= 4), 3.0, 0.0).astype(np.float32)
+    filled = fill_enclosed_voids(shell, 1.0)
+    assert np.all(filled[radius < 4] == 2.0) and np.array_equal(filled[radius >= 4],
+                                                                 shell[radius >= 4])
+    cup = shell.copy()
+    cup[:, 8:13, 8:13][z[:, 8:13, 8:13] >= -2] = 0.0
+    assert np.array_equal(fill_enclosed_voids(cup, 1.0), cup)

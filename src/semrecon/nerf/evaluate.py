@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import trimesh
+from scipy import ndimage
 
 from semrecon.core.atomic import atomic_write_json, save_npy_atomic
 from semrecon.core.images import read_image, read_mask
@@ -42,8 +43,8 @@ from semrecon.nerf.retrack import image_shift_px
 from semrecon.nerf.run import LoadedRun, load_run
 from semrecon.nerf.scene import load_target
 
-__all__ = ["EvalConfig", "align_anchor", "density_mesh", "evaluate_run", "heldout_metrics",
-           "observed_box_nm"]
+__all__ = ["EvalConfig", "align_anchor", "density_mesh", "evaluate_run", "fill_enclosed_voids",
+           "heldout_metrics", "observed_box_nm"]
 
 CONVENTION = ("PSNR = 10 log10(1/MSE), images in [0, 1]; SSIM: 11x11 Gaussian window, "
               "sigma 1.5, K1 0.01, K2 0.03 (scikit-image, population covariance); mean over "
@@ -150,12 +151,28 @@ def observed_box_nm(run: LoadedRun) -> tuple[np.ndarray, np.ndarray]:
     return points[inside].min(0), points[inside].max(0)
 
 
+def fill_enclosed_voids(volume: np.ndarray, level: float) -> np.ndarray:
+    """``volume`` with every region below ``level`` that does not reach the volume's border
+    (6-connected) raised to ``2 · level``: the cavities that the solid encloses."""
+    below = volume < level
+    regions, count = ndimage.label(below)
+    if count == 0:
+        return volume
+    faces = [regions[0], regions[-1], regions[:, 0], regions[:, -1], regions[:, :, 0],
+             regions[:, :, -1]]
+    open_regions = np.unique(np.concatenate([f.ravel() for f in faces]))
+    enclosed = below & ~np.isin(regions, open_regions)
+    return np.where(enclosed, np.float32(2.0 * level), volume)
+
+
 def density_mesh(run: LoadedRun, *, voxel_px: float = 1.0, chunk: int = 1 << 17
                  ) -> trimesh.Trimesh:
     """Marching cubes of the learned density over the run's clip box, vertices in nm.
 
     The level is σ = ln 2 per pixel of path: where one pixel's length of the field is half
-    opaque.
+    opaque. Voids that the solid encloses entirely are filled first: no ray can reach them,
+    so their density is not a measurement (the grid model prunes such hidden cells, which
+    would otherwise leave an inner surface in every thick specimen).
     """
     clip = run.clip
     lower = run.box.to_scene(clip.lower_nm[None])[0]
@@ -170,6 +187,7 @@ def density_mesh(run: LoadedRun, *, voxel_px: float = 1.0, chunk: int = 1 << 17
         values.append(run.model.density(grid[start:start + chunk].to(run.device)).cpu())
     volume = torch.cat(values).reshape(*counts).numpy()
     level = math.log(2.0) / run.pixel_scene
+    volume = fill_enclosed_voids(volume, level)
     mesh = density_to_mesh(volume, level, origin=lower, spacing=spacing)
     if len(mesh.faces):
         mesh.vertices = run.box.to_nm(mesh.vertices)
