@@ -28,7 +28,8 @@ Targets (issue 3, on the 2-core machine): ≤ 1 s per 640×480 frame, the 360-fr
     flock /tmp/semrecon-cpu.lock python benchmarks/bench_simulate.py --json bench.json
 
 Rays march by segment tracing where a specimen bounds its SDF's slope along rays (the
-nanotube, the pillars; :func:`semrecon.sem.marching.segment_trace`), else by sphere tracing.
+nanotube, the pillars, the multihole cube's pixel rays;
+:func:`semrecon.sem.marching.segment_trace`), else by sphere tracing.
 ``--compare-plain`` also times every 640×480 view with plain sphere tracing
 (``SEMRECON_SEGMENT_TRACING=0``) and prints how much the noise-free images differ between
 the two (max and RMS |Δ| of the clean image, beside the noise σ of the recorded one).

@@ -148,3 +148,128 @@ def test_segment_traced_pillar_edge_meets_what_a_fine_plain_tracer_meets():
     top = reference < np.nanmin(reference) + 2e3  # pillar top vs wall/substrate below
     assert 10 < top.sum() < 134
     assert np.max(np.abs(traced - reference)) < 0.05 * camera.pixel_size_nm
+
+
+def _cube_segments(rng, count: int):
+    """Near-vertical rays (Ding's camera: within 0.3° of −z) beside the multihole cube's
+    outer walls, inside its blind holes, its shaft and across its tunnels' mouths, from
+    just below the substrate's top to above the cube."""
+    kind = rng.integers(0, 4, count)
+    inset = rng.uniform(-0.1, 0.6, count)  # < 0: in the material (the shell, for the holes)
+    sign_x, sign_y = rng.choice([-1, 1], count), rng.choice([-1, 1], count)
+    x = sign_x * (23.5 + inset)  # outer wall x = ±23.5
+    y = rng.uniform(-23.0, 23.0, count)
+    holes = kind == 1  # blind hole walls at |x| = 11.75 ± 4.5
+    x[holes] = sign_x[holes] * (11.75 - 4.5 + inset[holes])
+    y[holes] = sign_y[holes] * rng.uniform(7.5, 16.0, holes.sum())
+    shaft = kind == 2  # shaft radius 4 µm
+    angle = rng.uniform(0, 2 * np.pi, count)
+    x[shaft] = (4.0 - inset[shaft]) * np.cos(angle[shaft])
+    y[shaft] = (4.0 - inset[shaft]) * np.sin(angle[shaft])
+    mouths = kind == 3  # the x tunnel's side walls at y = ±6 through the outer faces
+    x[mouths] = rng.uniform(-26.0, 26.0, mouths.sum())
+    y[mouths] = sign_y[mouths] * (6.0 + rng.uniform(-0.6, 0.6, mouths.sum()))
+    start = np.stack([x, y, rng.uniform(-0.5, 49.0, count)], axis=1)
+    direction = np.stack([rng.normal(0, 0.003, count), rng.normal(0, 0.003, count),
+                          -np.ones(count)], axis=1)
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    return start, direction, kind
+
+
+def test_multihole_cube_free_distance_holds_no_surface():
+    """The cube's directional bound (|u_x| + |u_y| where no z face of the box or a cavity can
+    act): the textured SDF stays positive along the certified free distance of rays beside
+    every kind of wall, and beside the outer walls the steps are far beyond plain sphere
+    tracing's."""
+    cube = get_specimen("multihole_cube")
+    assert cube.segment_tracing and not cube.segment_tracing_subpixel
+    rng = np.random.default_rng(2)
+    start, direction, kind = _cube_segments(rng, 4000)
+    span = rng.uniform(0.05, 30.0, len(start))
+    values, free = cube.segment_sdf(start.astype(np.float32), direction.astype(np.float32),
+                                    span.astype(np.float32))
+    assert np.array_equal(values, cube.sdf(start.astype(np.float32)))
+    outside = values > 0
+    assert np.all(free[outside] <= span[outside] * (1 + 1e-6))
+    fractions = np.linspace(0, 1, 500, endpoint=False)
+    samples = start[:, None] + (free[:, None] * fractions)[..., None] * direction[:, None]
+    inner = cube.sdf(samples.reshape(-1, 3).astype(np.float32)).reshape(samples.shape[:2])
+    for k in range(4):  # every kind of wall is tested
+        assert (outside & (kind == k)).sum() > 200
+    assert np.all(inner[outside] > -1e-6)
+    plain = np.minimum(values / cube.lipschitz, span)
+    beside = outside & (kind == 0)
+    assert np.median(free[beside] / plain[beside]) > 2.0
+
+
+@pytest.mark.parametrize("where", ["outer edge", "hole wall", "shaft"])
+def test_segment_tracing_meets_the_analytic_untextured_cube(where):
+    """Vertical rays across an untextured cube's rounded top edge (r = 0.3 µm) onto the
+    substrate, into a blind hole beside its wall, and down the shaft beside its wall into the
+    tunnels' crossing: segment tracing meets the analytic surface (top face, rounded edge,
+    substrate at z = 0, hole floor at z = 27 µm, tunnel floor at z = 17.5 µm) and the depth
+    of plain sphere tracing where that reached the surface, with fewer SDF evaluations."""
+    cube = get_specimen("multihole_cube", texture=0.0)
+    count = 64
+    if where == "outer edge":
+        x = np.linspace(23.0, 23.8, count)  # top face to 23.2, rounding to 23.5, then beside
+        y = np.full(count, 10.0)
+        floor, wall = 0.0, 23.5
+    elif where == "hole wall":
+        x = np.linspace(7.1, 7.6, count)  # the hole's wall at x = 7.25 (its floor z = 27)
+        y = np.full(count, 11.75)
+        floor, wall = 27.0, 7.25
+    else:
+        x = np.linspace(3.503, 4.2, count)  # the shaft's wall at ρ = 4, the tunnels below
+        y = np.zeros(count)
+        floor, wall = 17.5, 4.0
+    origins_nm = np.stack([x, y, np.full(count, 60.0)], axis=1) * 1e3
+    directions = np.tile([0.0, 0.0, -1.0], (count, 1))
+    grid = origins_nm.reshape(count, 1, 3), directions.reshape(count, 1, 3)
+    bounds_nm = cube.bounds_um * 1e3
+    sdf = float32_sdf(cube.sdf)
+    plain = trace_primary_rays(sdf, *grid, bounds_nm, tolerance_um=0.02, tile=1)
+    segment = trace_primary_rays(sdf, *grid, bounds_nm, tolerance_um=0.02, tile=1,
+                                 segment_sdf=float32_segment_sdf(cube.segment_sdf))
+    assert plain.hit.all() and segment.hit.all()
+    # plain sphere tracing agrees wherever it reached the surface: a ray crawling within
+    # 1 nm of a wall may spend its 256 steps of one tolerance each before the floor
+    reached = np.abs(cube.sdf(plain.points_um)) < 1e-4
+    assert np.all(np.abs(x[~reached] - wall) < 0.05)  # those it missed crawled beside it
+    assert np.max(np.abs(plain.t_nm - segment.t_nm)[reached]) < 1.0  # nm (a pixel: 397 nm)
+    z_hit = 60.0 - segment.t_nm / 1e3
+    if where == "outer edge":
+        rounding = np.sqrt(np.maximum(0.09 - (x - 23.2) ** 2, 0.0))
+        expected = np.where(x <= 23.2, 47.0, np.where(x < 23.5, 46.7 + rounding, floor))
+    elif where == "hole wall":
+        expected = np.where(x < 7.25, 47.0, floor)
+    else:
+        expected = np.where(x < 4.0, floor, 47.0)
+    assert np.max(np.abs(z_hit - expected)) < 2e-4  # µm
+    assert ((z_hit - floor) < 1).sum() > 10
+    assert segment.sdf_evaluations < 0.5 * plain.sdf_evaluations
+
+
+def test_cube_sub_pixel_rays_march_by_plain_sphere_tracing(monkeypatch):
+    """The multihole cube's sub-pixel rays (``segment_tracing_subpixel = False``) are shaded
+    as with segment tracing switched off, bit for bit; its pixel rays are not."""
+    from semrecon.sem.scene import ViewScene
+
+    cube = get_specimen("multihole_cube")
+    camera = CentralCamera.from_pivot_distance(26.2e6, 397.0, 640, 480)
+    pose = linear_series_pose(0.0, [1, 0, 0], camera.pivot_distance_nm)
+    uv, _ = project_points(camera, pose, np.array([[23.5e3, 0.0, 47e3]]))
+    u = uv[0, 0] + np.linspace(-1.5, 1.5, 24)  # across the cube's top edge
+    origins, directions = generate_rays(camera, pose, np.stack([u, np.full(24, uv[0, 1])],
+                                                               axis=1))
+    segment_scene = ViewScene(cube, camera, pose, QUIET)
+    monkeypatch.setenv("SEMRECON_SEGMENT_TRACING", "0")
+    plain_scene = ViewScene(cube, camera, pose, QUIET)
+    assert segment_scene.segment_sdf is not None and plain_scene.segment_sdf is None
+    sub, reference = (scene.shade(origins, directions, (24, 1), tile=1, banded=False,
+                                  subpixel=True) for scene in (segment_scene, plain_scene))
+    assert np.array_equal(sub.signal, reference.signal)
+    assert np.array_equal(sub.surface_t_nm, reference.surface_t_nm, equal_nan=True)
+    assert sub.sdf_evaluations == reference.sdf_evaluations
+    pixel = segment_scene.shade(origins, directions, (24, 1), tile=1, banded=False)
+    assert pixel.sdf_evaluations != reference.sdf_evaluations

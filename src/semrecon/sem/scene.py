@@ -181,6 +181,7 @@ class ViewScene:
         self.segment_sdf = (float32_segment_sdf(specimen.segment_sdf)
                             if getattr(specimen, "segment_tracing", False)
                             and segment_tracing_enabled() else None)
+        self.segment_subpixel = bool(getattr(specimen, "segment_tracing_subpixel", True))
         shape = getattr(specimen, "shape_sdf", None)
         smooth = float32_sdf(shape) if callable(shape) else self.trace_sdf
         self.substrate_z = None
@@ -233,7 +234,7 @@ class ViewScene:
 
     def shade(self, origins: np.ndarray, directions: np.ndarray, grid: tuple[int, int], *,
               tile: int = 8, start_nm: np.ndarray | None = None,
-              banded: bool = True) -> ShadedRays:
+              banded: bool = True, subpixel: bool = False) -> ShadedRays:
         """Trace rays (N = rows·cols of ``grid``, row-major) and compute their SE yield.
 
         ``start_nm`` gives known safe ray parameters (sub-pixel rays: their pixel's
@@ -243,12 +244,15 @@ class ViewScene:
         spreads the specimen's costly rays evenly over the bands. Every ray and every cone
         tile is independent, so the result does not depend on the banding. ``banded=False``
         shades them here in one pass (for a caller that is itself one band of a job).
+        ``subpixel``: the rays are pixel-area integration's sub-pixel rays (they march by
+        segment tracing only where the specimen's ``segment_tracing_subpixel`` says so).
         """
         rows, cols = grid
         bands = render_threads() if banded else 1
         unit = 1 if cols == 1 else tile  # whole cone tiles per band
         if bands == 1 or rows * cols < _THREAD_MIN_RAYS or -(-rows // unit) < bands:
-            return self._shade(origins, directions, grid, tile=tile, start_nm=start_nm)
+            return self._shade(origins, directions, grid, tile=tile, start_nm=start_nm,
+                               subpixel=subpixel)
         band_of_row = (np.arange(rows) // unit) % bands
         # a partial last tile row stays last in its band (its tiles are padded at the end)
         rays = [(np.flatnonzero(band_of_row == band)[:, None] * cols
@@ -256,7 +260,7 @@ class ViewScene:
 
         def shade_band(index):
             return self._shade(origins[index], directions[index], (len(index) // cols, cols),
-                               tile=tile,
+                               tile=tile, subpixel=subpixel,
                                start_nm=None if start_nm is None else start_nm[:, index])
 
         parts = map_in_bands(shade_band, rays)
@@ -279,14 +283,15 @@ class ViewScene:
                           safe_start_nm=safe)
 
     def _shade(self, origins: np.ndarray, directions: np.ndarray, grid: tuple[int, int], *,
-               tile: int, start_nm: np.ndarray | None) -> ShadedRays:
+               tile: int, start_nm: np.ndarray | None, subpixel: bool = False) -> ShadedRays:
         settings = self.settings
+        segment_sdf = None if subpixel and not self.segment_subpixel else self.segment_sdf
         hits: SurfaceHits = trace_primary_rays(
             self.trace_sdf, origins.reshape(*grid, 3), directions.reshape(*grid, 3),
             self.bounds_um * NM_PER_UM, tolerance_um=self.tolerance_um,
             lipschitz=self.lipschitz, max_steps=settings.max_steps, tile=tile,
             bound_sdf=self.bound_sdf, bound_lipschitz=self.shading_lipschitz,
-            start_nm=start_nm, cone_reach=self.cone_reach, segment_sdf=self.segment_sdf)
+            start_nm=start_nm, cone_reach=self.cone_reach, segment_sdf=segment_sdf)
         on_specimen = hits.hit.copy()
         normals = np.full((len(on_specimen), 3), np.nan)
         points = hits.points_um.copy()

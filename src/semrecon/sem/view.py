@@ -143,7 +143,7 @@ def render_view(
                 col = np.clip(np.rint(u).astype(int), 0, pad_w - 1)
                 start = safe_start[:, row * pad_w + col]
             shaded = scene.shade(point_o, point_d, (len(u), 1), tile=1, start_nm=start,
-                                 banded=False)
+                                 banded=False, subpixel=True)
             return shaded.signal, shaded.kind, shaded.surface_t_nm / camera.pixel_size_nm
 
         depth_px = centre.surface_t_nm.reshape(pad_h, pad_w) / camera.pixel_size_nm

@@ -124,6 +124,12 @@ class CompositeSpecimen(Specimen):
     texture: float
     seed: int
 
+    #: Whether the sub-pixel rays of pixel-area integration march by segment tracing too
+    #: (where :attr:`segment_tracing`). False where plain sphere tracing takes them in fewer
+    #: NumPy calls: its crawling rays take batched look-ahead samples, and on small batches
+    #: the calls' fixed cost, not the SDF evaluations, decides (the multihole cube).
+    segment_tracing_subpixel: bool = True
+
     #: Lipschitz bound of each part's untextured SDF (1 for analytic shapes; a sampled grid
     #: may set more before calling :meth:`_setup`).
     part_lipschitz: tuple[float, ...] | None = None

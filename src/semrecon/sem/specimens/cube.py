@@ -113,6 +113,10 @@ class MultiholeCubeSpecimen(CompositeSpecimen):
             "substrate": self.substrate, "substrate_um": (sub_x, sub_y),
             "substrate_thickness_um": substrate_thickness_um, "seed": seed, "texture": texture})
 
+    #: Measured per 640×480 frame (one band): its pixel rays march faster by segment
+    #: tracing (no separate approach), its sub-pixel rays faster by plain sphere tracing.
+    segment_tracing_subpixel = False
+
     def part_sdfs(self, x, y, z):
         center, half, rounding = self._cube
         cube = box(x, y, z, center, half, rounding)
@@ -146,6 +150,112 @@ class MultiholeCubeSpecimen(CompositeSpecimen):
         radius, bottom, top = self._shaft
         shaft = vertical_cylinder(x, y, z, 0.0, 0.0, radius, bottom, top)
         return np.minimum(np.minimum(holes, tunnels), shaft)
+
+    def part_segment_lipschitz(self, x, y, z, ux, uy, uz, length):
+        """|∇d·u| bounds along segments: |u_x| + |u_y| where no z face can act, else 1.
+
+        The cube is max(box, −holes, −tunnels, −shaft) — axis-aligned boxes and a vertical
+        cylinder — so at any point its gradient is that of one of these components (the
+        largest), and a box's gradient is a unit vector whose z component is non-zero only
+        outside the box's z slab (exterior: q₊/|q₊|, q_k = |p_k − c_k| − h_k) or where its
+        z face is the nearest (interior: the axis of the largest q_k); the cylinder's is
+        made of ρ̂ (horizontal) and the z axis alike. Without a z component, |∇d·u| ≤
+        |u_x| + |u_y| (≥ |ρ̂·u|): about 0.01 for the near-vertical rays that graze the walls
+        under Ding's camera. Over a segment, the ranges of x, y and z (its bounding box)
+        bound every q_k. The bound must hold only outside the textured solid, where
+        d ≥ −m (m the texture's reach):
+
+        * the rounded cube box acts there only outside its core (the box shrunk by the
+          rounding r > m), so it has a z component only if the segment leaves the core's z
+          slab [r, edge − r];
+        * a cavity j (component −d_j) can act only where d_j < m: not if the segment stays
+          more than m beyond one of its faces (max_k min q_k > m, as d_j ≥ max_k q_k); else
+          it has no z component if the segment stays inside its z slab with a side face
+          nearer than its z faces (max q_z ≤ 0 and max q_z < max(min q_x, min q_y)). The
+          four blind holes are one box in |x|, |y| (the fold keeps |u_k|).
+
+        Elsewhere, and without rounding beyond the texture's reach, the bound is 1. The
+        substrate's box keeps its bound 1 (the rays meet its top face head-on).
+        """
+        ones = np.ones_like(x)
+        parts = [ones, ones] if self.substrate else [ones]
+        rounding = self._cube[2]
+        reach = self._margins[0] if self._textured else 0.0
+        if rounding <= reach:
+            return parts
+        dtype = x.dtype.type
+        ends = (x + length * ux, y + length * uy, z + length * uz)
+        (x_lo, y_lo, z_lo), (x_hi, y_hi, z_hi) = ([f(a, b) for a, b in zip((x, y, z), ends,
+                                                                          strict=True)]
+                                                  for f in (np.minimum, np.maximum))
+        vertical = (z_lo < dtype(rounding)) | (z_hi > dtype(self.edge_um - rounding))
+        (low_x, low_y, low_z), (high_x, high_y, high_z) = self._cavity_extent()
+        margin = dtype(reach)
+        near = np.flatnonzero((x_hi > low_x - margin) & (x_lo < high_x + margin)
+                              & (y_hi > low_y - margin) & (y_lo < high_y + margin)
+                              & (z_hi > low_z - margin) & (z_lo < high_z + margin))
+        if near.size:
+            ranges = [a[near] for a in (x_lo, x_hi, y_lo, y_hi, z_lo, z_hi)]
+            vertical[near] |= self._cavity_z_faces(*ranges, margin)
+        lateral = np.abs(ux) + np.abs(uy)
+        parts[0] = np.minimum(np.where(vertical, lateral + np.abs(uz), lateral), 1)
+        return parts
+
+    def _cavity_components(self):
+        """The cavities as (kind, centre (3), half sizes (3)): "box", "folded" (a box in
+        |x|, |y|: the four blind holes) or "cylinder" (half sizes: radius, radius, half
+        height)."""
+        hole_center, hole_half = self._hole
+        tunnel_center, tunnel_half = self._tunnel
+        radius, bottom, top = self._shaft
+        swapped = (tunnel_half[1], tunnel_half[0], tunnel_half[2])
+        return [("folded", hole_center, hole_half), ("box", tunnel_center, tunnel_half),
+                ("box", tunnel_center, swapped),
+                ("cylinder", (0.0, 0.0, 0.5 * (bottom + top)),
+                 (radius, radius, 0.5 * (top - bottom)))]
+
+    def _cavity_extent(self):
+        """Box (2, 3) holding every cavity (µm)."""
+        low, high = np.full(3, np.inf), np.full(3, -np.inf)
+        for kind, center, half in self._cavity_components():
+            center, half = np.asarray(center, dtype=float), np.asarray(half, dtype=float)
+            if kind == "folded":  # mirrored into all four quadrants
+                center = np.array([0.0, 0.0, center[2]])
+                half = np.array([abs(c) + h for c, h in zip(self._hole[0][:2], half[:2],
+                                                            strict=True)] + [half[2]])
+            low, high = np.minimum(low, center - half), np.maximum(high, center + half)
+        return low, high
+
+    def _cavity_z_faces(self, x_lo, x_hi, y_lo, y_hi, z_lo, z_hi, reach):
+        """Whether some cavity may act on each segment (given by its ranges) with a
+        gradient that has a z component (see :meth:`part_segment_lipschitz`)."""
+        dtype = x_lo.dtype.type
+
+        def folded(lo, hi):  # range of |t| over [lo, hi]
+            magnitude_lo, magnitude_hi = np.abs(lo), np.abs(hi)
+            return (np.where(lo * hi <= 0, dtype(0), np.minimum(magnitude_lo, magnitude_hi)),
+                    np.maximum(magnitude_lo, magnitude_hi))
+
+        def q_min(lo, hi, c, h):  # min over [lo, hi] of |t − c| − h
+            c = dtype(c)
+            return np.maximum(np.maximum(lo - c, c - hi), dtype(0)) - dtype(h)
+
+        result = np.zeros(x_lo.shape, dtype=bool)
+        folded_x, folded_y = folded(x_lo, x_hi), folded(y_lo, y_hi)
+        for kind, (cx, cy, cz), (hx, hy, hz) in self._cavity_components():
+            xs, ys = (folded_x, folded_y) if kind == "folded" else ((x_lo, x_hi), (y_lo, y_hi))
+            if kind == "cylinder":  # the radial q: the box's distance from the axis − radius
+                dx = np.maximum(np.maximum(xs[0] - dtype(cx), dtype(cx) - xs[1]), dtype(0))
+                dy = np.maximum(np.maximum(ys[0] - dtype(cy), dtype(cy) - ys[1]), dtype(0))
+                side = np.sqrt(dx * dx + dy * dy) - dtype(hx)
+            else:
+                side = np.maximum(q_min(*xs, cx, hx), q_min(*ys, cy, hy))
+            qz_low = q_min(z_lo, z_hi, cz, hz)
+            qz_high = np.maximum(np.abs(z_lo - dtype(cz)), np.abs(z_hi - dtype(cz))) - dtype(hz)
+            inactive = np.maximum(side, qz_low) > reach
+            sideways = (qz_high <= 0) & (qz_high < side)
+            result |= ~(inactive | sideways)
+        return result
 
     def part_bounds(self):
         """The cube's box and, if present, the substrate's (the flat, wide slab would
