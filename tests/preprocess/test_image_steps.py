@@ -106,6 +106,44 @@ def test_user_mask_removes_what_segmentation_kept_and_is_refused_when_empty():
     assert combine_with_user_mask(None, keep_left).sum() == keep_left.sum()
 
 
+def _tube_with_a_gap_in_its_outline(seed=0):
+    """A tube running from its silhouette (left) out of the top, right and bottom borders of
+    a 96×96 frame; about row 48 its rim rises over up to 61 px instead of 1, so Canny finds
+    no edge there for 5 rows (wider than the closing bridges) and the outline has a gap."""
+    v, u = np.mgrid[:96, :96]
+    depth = u - 30 - 4 * np.sin(v / 9.0)  # px inside the silhouette
+    truth = depth >= 0
+    image = np.where(truth, 0.45 + 0.05 * np.sin(u / 5.0) * np.cos(v / 7.0), 0.02)
+    width = 1.0 + 60.0 * np.exp(-(((v - 48) / 10.0) ** 2))
+    image = 0.02 + (image - 0.02) * np.clip(depth / width, 0.0, 1.0)
+    image = ndimage.gaussian_filter(image, 0.8)
+    image = image + np.random.default_rng(seed).normal(0, 0.003, image.shape)
+    return image.astype(np.float32), truth
+
+
+def test_a_gap_in_the_outline_does_not_lose_the_specimen():
+    # Without the bright-region rescue (_leaked_regions) the fill runs out through the gap
+    # and nothing is found (measured: SegmentationError); with it IoU 0.977 (the slow rim's
+    # faint part is below the background level and stays out).
+    image, truth = _tube_with_a_gap_in_its_outline()
+    assert mask_iou(segment_foreground(image), truth) >= 0.95
+
+
+def test_border_pieces_close_as_a_whole():
+    from semrecon.preprocess.segment import _close_along_border
+
+    # A top row crossed by an edge at column 4: left of it dark (outside), right of it
+    # bright but for a dark stretch (a shadow inside the specimen): the whole right piece
+    # closes, the left one stays open.
+    edges = np.zeros((6, 12), bool)
+    edges[:, 4] = True
+    bright = np.zeros((6, 12), bool)
+    bright[:, 5:] = True
+    bright[0, 6:8] = False
+    closed = _close_along_border(edges, bright)
+    assert closed[0, 5:].all() and not closed[0, :4].any()
+
+
 def test_blank_image_and_nothing_found_are_refused_by_frame():
     with pytest.raises(SegmentationError, match=r"frame 4: the image is blank \(every pixel "
                                                  r"is 0\)"):

@@ -43,7 +43,7 @@ def test_segmentation_matches_the_true_masks(series):
     views, denoised, _ = series
     ious = np.array([mask_iou(segment_foreground(d), v.mask)
                      for d, v in zip(denoised, views, strict=True)])
-    # The target, in every frame. Measured: mean 0.986, min 0.963 (frame 13, a thin
+    # The target, in every frame. Measured: mean 0.986, min 0.961 (frame 13, a thin
     # edge-on wedge with a saturated rim; 0.946 with half of the clipped peak as the level).
     assert ious.min() >= 0.95
     assert ious.mean() >= 0.98

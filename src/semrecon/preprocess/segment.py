@@ -10,7 +10,8 @@ set from the measured noise level) → morphological closing → hole filling �
 connected components. Two additions a faithful version needs in practice:
 
 * Contours that leave the image (a cantilever chip beyond the frame) are closed along the
-  image border wherever the border is brighter than the Otsu level, so hole filling works.
+  image border, so hole filling works: each side is cut where edges reach it and a piece
+  between cuts is closed when most of it is brighter than the background.
 * ``refine_boundary=True`` (default) moves the boundary from the Canny edge pixels to the
   local half maximum between the background and the nearby peak (a ±2 px band), which
   removes the ≈1 px bias of taking edge pixels (or the blurred bright rim) as the boundary;
@@ -88,11 +89,32 @@ def canny_thresholds(noise_sigma: float, sigma_px: float) -> tuple[float, float]
     return LOW_THRESHOLD_NOISE * scale, HIGH_THRESHOLD_NOISE * scale
 
 
+#: How far (px) from the image border an edge may end and still split the border there
+#: (Canny's smoothing stops edges a pixel or two short of it).
+BORDER_REACH_PX = 3
+
+
 def _close_along_border(edges: np.ndarray, bright: np.ndarray) -> np.ndarray:
-    """Mark border pixels that are bright as edges, closing contours that leave the image."""
+    """Close contours that leave the image along the image border.
+
+    Each side of the border is cut where edges reach it (within ``BORDER_REACH_PX``); a
+    piece between two cuts lies inside the specimen or outside it as a whole, so it is
+    marked as edge when most of its pixels are bright. Marking bright pixels one by one
+    left gaps wherever the specimen meets the border in a dark part (a shadowed chip at
+    the nanotube's rim: the fill then leaked in and the whole tube was lost).
+    """
     closed = edges.copy()
-    for index in (np.s_[0, :], np.s_[-1, :], np.s_[:, 0], np.s_[:, -1]):
-        closed[index] |= bright[index]
+    reach = BORDER_REACH_PX
+    sides = ((np.s_[0, :], edges[:reach].any(0)), (np.s_[-1, :], edges[-reach:].any(0)),
+             (np.s_[:, 0], edges[:, :reach].any(1)), (np.s_[:, -1], edges[:, -reach:].any(1)))
+    for index, cuts in sides:
+        line = bright[index]
+        piece = np.cumsum(cuts)  # pieces between (runs of) cuts; cut pixels stay edges
+        for label in np.unique(piece[~cuts]):
+            members = (piece == label) & ~cuts
+            if line[members].mean() > 0.5:
+                closed[index] |= members
+        closed[index] |= cuts & line
     return closed
 
 
@@ -108,6 +130,35 @@ def _above_background(smoothed: np.ndarray, otsu_level: float) -> float:
     spread = 1.4826 * float(np.median(np.abs(dark - background)))
     top = float(np.percentile(smoothed, 99.5))
     return min(otsu_level, background + max(6.0 * spread, 0.1 * (top - background)))
+
+
+#: Share of a bright region's outline that edges must follow for it to count as outlined,
+#: and the share of it the edge fill must miss for the fill to count as leaked.
+OUTLINED_SHARE = 0.5
+LEAKED_SHARE = 0.5
+
+
+def _leaked_regions(bright: np.ndarray, edges: np.ndarray, filled: np.ndarray) -> np.ndarray:
+    """Bright regions that the edges outline but the edge fill mostly missed.
+
+    A component of ``bright`` counts as outlined when at least ``OUTLINED_SHARE`` of its
+    boundary (away from the image border) lies within 2 px of an edge — pure noise has a
+    ragged bright half that no edges follow — and as leaked when the fill covers less than
+    ``LEAKED_SHARE`` of it: a gap in the outline let the fill run out. Elsewhere the fill's
+    own (edge-accurate) boundary stands.
+    """
+    labels, count = ndimage.label(bright)
+    if count == 0:
+        return bright
+    near_edge = ndimage.binary_dilation(edges, iterations=2)
+    boundary = bright & ~ndimage.binary_erosion(bright, border_value=1)
+    index = np.arange(1, count + 1)
+    outline = ndimage.sum(boundary, labels, index)
+    followed = ndimage.sum(boundary & near_edge, labels, index)
+    covered = ndimage.sum(filled, labels, index) / ndimage.sum(bright, labels, index)
+    chosen = index[(followed >= OUTLINED_SHARE * np.maximum(outline, 1))
+                   & (covered < LEAKED_SHARE)]
+    return np.isin(labels, chosen)
 
 
 def _keep_components(mask: np.ndarray, keep: int, min_fraction: float) -> np.ndarray:
@@ -249,6 +300,12 @@ def segment_foreground(
             edges = ndimage.binary_closing(edges, morphology.disk(closing_radius_px),
                                            border_value=0) | edges
         mask = ndimage.binary_fill_holes(edges)
+        if region is None:
+            # Against a vacuum, a region clearly brighter than the background that the
+            # outline's edges run along is specimen, even where a gap in the outline let
+            # the fill leak out (a broken silhouette edge lost the whole nanotube in 8 of
+            # 360 frames; see _leaked_regions).
+            mask |= _leaked_regions(ndimage.binary_fill_holes(bright), edges, mask)
         # Lone edge curves (texture, noise) are not regions: open them away.
         mask = ndimage.binary_opening(mask, morphology.disk(max(closing_radius_px, 1)))
     else:
