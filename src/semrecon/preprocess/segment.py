@@ -7,11 +7,13 @@ background region is then manually removed", and the background grey values are 
 
 :func:`segment_foreground` with ``method="canny"`` is that step: Canny edges (thresholds
 set from the measured noise level) → morphological closing → hole filling → the largest
-connected components. Two additions a faithful version needs in practice:
+connected components. Three additions a faithful version needs in practice:
 
 * Contours that leave the image (a cantilever chip beyond the frame) are closed along the
   image border, so hole filling works: each side is cut where edges reach it and a piece
   between cuts is closed when most of it is brighter than the background.
+* Against a vacuum, a bright region that the edges outline but the fill mostly missed (a gap
+  in the outline let it leak out) is kept (:func:`_leaked_regions`).
 * ``refine_boundary=True`` (default) moves the boundary from the Canny edge pixels to the
   local half maximum between the background and the nearby peak (a ±2 px band), which
   removes the ≈1 px bias of taking edge pixels (or the blurred bright rim) as the boundary;
