@@ -46,6 +46,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from semrecon.sem.specimens.sdf import at_least, select
+
 __all__ = ["MarchReach", "SegmentFunction", "approach", "refine", "sample_points",
            "segment_trace", "trace"]
 
@@ -160,14 +162,14 @@ def segment_trace(segment: SegmentFunction, base: np.ndarray, dirs: np.ndarray,
             s_out[entered] = s_low + weight * (s_in - s_low)
             bracket[entered, 0], bracket[entered, 1] = s_low, s_in
             bracket_sdf[entered, 0], bracket_sdf[entered, 1] = v_low, v_in
-        step = np.maximum(free, np.float32(tolerance))
+        step = at_least(free, float(np.float32(tolerance)))
         if step_index > 0:
             falling = v < v_prev
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 root = (s - s_prev) * v / (v_prev - v)
             secant = np.minimum(root + np.float32(0.5 * tolerance),
                                 free + np.float32(tolerance))
-            step = np.where(falling, np.maximum(step, secant), step)
+            step = select(falling, np.maximum(step, secant), step)
         ahead = s + step
         leave = ahead >= limit
         leave &= ~inside
@@ -576,11 +578,14 @@ def refine(sdf: SdfFunction, base: np.ndarray, dirs: np.ndarray, bracket: np.nda
         evaluations += index.size
         outside = value > 0
         # Illinois: halve the stale end's value when the same end is kept twice in a row
-        f_high = np.where(outside & (side == 1), 0.5 * f_high, f_high)
-        f_low = np.where(~outside & (side == -1), 0.5 * f_low, f_low)
-        low, f_low = np.where(outside, guess, low), np.where(outside, value, f_low)
-        high, f_high = np.where(outside, high, guess), np.where(outside, f_high, value)
-        side = np.where(outside, 1, -1).astype(np.int8)
+        # (np.where's numbers, branch-free: sdf.select)
+        f_high = select(outside & (side == 1), 0.5 * f_high, f_high)
+        f_low = select(~outside & (side == -1), 0.5 * f_low, f_low)
+        low, f_low = select(outside, guess, low), select(outside, value, f_low)
+        high, f_high = select(outside, high, guess), select(outside, f_high, value)
+        side = outside.astype(np.int8)
+        side += side
+        side -= 1  # 1 outside, −1 inside
         if precision is not None:
             done = np.abs(value) <= precision
             if done.any():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from semrecon.sem.marching import SdfFunction, sample_points
+from semrecon.sem.specimens.sdf import at_least
 
 __all__ = ["soft_shadow"]
 
@@ -75,7 +76,6 @@ def soft_shadow(
     """
     count = len(points_um)
     spread = float(np.tan(np.deg2rad(penumbra_deg)))
-    sharpness = 1.0 / spread
     light = np.asarray(light_direction, dtype=np.float64)
     boxes = np.asarray(bounds_um, dtype=np.float64).reshape(-1, 2, 3)
     # structure of arrays: (3, n) rows; the ray is origin + t · light
@@ -84,11 +84,31 @@ def soft_shadow(
     visibility = np.ones(count)
     end = _penumbra_end(origin, light, boxes, spread)
     index = np.flatnonzero(end > bias_um)
+    # Every ray marches on its own, so the rays go in blocks that keep the loop's arrays in
+    # the CPU caches (the same numbers as one pass over all of them).
+    for start in range(0, index.size, SHADOW_BLOCK_RAYS):
+        block = index[start:start + SHADOW_BLOCK_RAYS]
+        visibility[block] = _march(sdf, origin[:, block], end[block], light, 1.0 / spread,
+                                   bias_um, lipschitz, max_steps)
+    visibility = np.clip(visibility, 0.0, 1.0)
+    return visibility * visibility * (3.0 - 2.0 * visibility)  # smoothstep
+
+
+#: Rays per block of the shadow march (:func:`soft_shadow`).
+SHADOW_BLOCK_RAYS = 1 << 15
+
+
+def _march(sdf: SdfFunction, origin: np.ndarray, end: np.ndarray, light: np.ndarray,
+           sharpness: float, bias_um: float, lipschitz: float, max_steps: int) -> np.ndarray:
+    """min(k·h/t) of rays from ``origin`` (3, n) along ``light`` up to ``end`` (n,)."""
+    count = end.size
+    result = np.empty(count)
+    index = np.arange(count)
     # one array of ray states (origin (3), t, end, seen): finished rays leave in one call
-    state = np.empty((6, index.size))
-    state[0:3], state[4] = origin[:, index], end[index]
+    state = np.empty((6, count))
+    state[0:3], state[4] = origin, end
     state[3], state[5] = bias_um, 1.0
-    direction = np.broadcast_to(light[:, None], (3, index.size))
+    direction = np.broadcast_to(light[:, None], (3, count))
     min_step = 0.25 * bias_um
     for _ in range(max_steps):
         if index.size == 0:
@@ -97,11 +117,13 @@ def soft_shadow(
         here = sample_points(state[0:3], direction[:, :index.size], t)
         distance = np.asarray(sdf(here), dtype=np.float64) / lipschitz
         np.minimum(seen, sharpness * distance / t, out=seen)
-        t += np.maximum(distance, min_step)
-        keep = (seen > 1e-3) & (t < end)
+        t += at_least(distance, min_step, out=distance)
+        keep = seen > 1e-3
+        keep &= t < end
         if not keep.all():
-            visibility[index[~keep]] = seen[~keep]
-            index, state = index[keep], state[:, keep]
-    visibility[index] = state[5]
-    visibility = np.clip(visibility, 0.0, 1.0)
-    return visibility * visibility * (3.0 - 2.0 * visibility)  # smoothstep
+            gone = ~keep
+            result[index[gone]] = seen[gone]
+            kept = np.flatnonzero(keep)
+            index, state = index[kept], state.take(kept, axis=1)
+    result[index] = state[5]
+    return result

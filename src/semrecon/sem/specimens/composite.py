@@ -27,7 +27,14 @@ import numpy as np
 from semrecon.core.errors import ConfigError
 from semrecon.sem.specimens.base import Specimen, SpecimenInfo
 from semrecon.sem.specimens.materials import SurfaceFinish
-from semrecon.sem.specimens.sdf import as_points, union
+from semrecon.sem.specimens.sdf import (
+    as_points,
+    at_least,
+    at_most,
+    constant,
+    copysign_scalar,
+    union,
+)
 from semrecon.sem.specimens.texture import PeriodicNoise, grain_pattern, speck_pattern
 
 __all__ = ["CompositeSpecimen", "check_pair", "check_positive"]
@@ -221,19 +228,26 @@ class CompositeSpecimen(Specimen):
         for distance in distances[1:]:
             near |= distance < self._band_end
         index = np.flatnonzero(near)
-        noise = np.zeros_like(x)
-        if index.size:
-            noise[index] = self._noise(x[index], y[index], z[index])
+        if index.size == near.size:  # all near: no gathers
+            noise = self._noise(x, y, z).astype(x.dtype, copy=False)
+        else:
+            noise = np.zeros_like(x)
+            if index.size:  # np.take gathers faster than x[index]
+                noise[index] = self._noise(np.take(x, index), np.take(y, index),
+                                           np.take(z, index))
         result = None
         dtype = x.dtype.type
         textured_parts = []
         for d, distance, amplitude, margin in zip(parts, distances, self._amplitudes,
                                                   self._margins, strict=True):
             if amplitude > 0:
-                fade = np.minimum(np.maximum((distance - dtype(self._band_start))
-                                             * dtype(1 / self._band_width), 0), 1)
+                # clip((|d| − B₀)/W, 0, 1), the clamps against constant arrays (sdf.at_least)
+                fade = distance - dtype(self._band_start)
+                fade *= dtype(1 / self._band_width)
+                at_least(fade, 0.0, out=fade)
+                at_most(fade, 1.0, out=fade)
                 textured = d + (1 - fade) * (noise * dtype(amplitude))
-                textured -= fade * np.copysign(dtype(margin), d)
+                textured -= fade * copysign_scalar(float(dtype(margin)), d)
             else:
                 textured = d
             textured_parts.append(textured)
@@ -304,7 +318,11 @@ class CompositeSpecimen(Specimen):
         directions = np.asarray(directions, dtype=points.dtype)
         length = np.asarray(length_um, dtype=points.dtype)
         finite = np.isfinite(points[:, 0] + points[:, 1] + points[:, 2])
-        if not finite.all():  # as :func:`_in_blocks`: NaN value, nothing free
+        if finite.all():
+            if len(points) <= BLOCK_POINTS:  # one block: no copies
+                return self._segment_block(points, directions, length)
+            finite = None
+        else:  # as :func:`_in_blocks`: NaN value, nothing free
             points = np.where(finite[:, None], points, 0).astype(points.dtype)
         values = np.empty(len(points), dtype=points.dtype)
         free = np.empty(len(points), dtype=points.dtype)
@@ -312,8 +330,9 @@ class CompositeSpecimen(Specimen):
             block = slice(start, start + BLOCK_POINTS)
             values[block], free[block] = self._segment_block(points[block], directions[block],
                                                              length[block])
-        values[~finite] = np.nan
-        free[~finite] = 0
+        if finite is not None:
+            values[~finite] = np.nan
+            free[~finite] = 0
         return values, free
 
     def _segment_block(self, points, directions, length):
@@ -333,15 +352,22 @@ class CompositeSpecimen(Specimen):
         with np.errstate(divide="ignore", invalid="ignore"):
             for index, (part, d, bound) in enumerate(zip(parts, untextured, bounds,
                                                          strict=True)):
-                reach = np.maximum(part, 0) / bound
+                positive = at_least(part, 0.0)
                 if texture is not None and self._amplitudes[index] > 0:
                     margin = self._margins[index]
                     stretch = dtype(1.0 + 2.0 * margin / self._band_width)
                     slope = bound * stretch + texture * dtype(self._amplitudes[index])
                     # T_i ≥ d_i − m_i: beyond the texture's reach the shape alone decides
-                    reach = np.maximum(np.maximum(part, 0) / slope,
-                                       np.maximum(d - dtype(margin), 0) / bound)
-                free = np.minimum(free, np.where(np.isnan(reach), 0, reach))
+                    reach = positive / slope
+                    beyond = d - dtype(margin)
+                    at_least(beyond, 0.0, out=beyond)
+                    beyond /= bound
+                    np.maximum(reach, beyond, out=reach)
+                else:
+                    reach = positive / bound
+                # NaN (0/0, inf/inf) certifies nothing: fmax(NaN, 0) = 0, as np.where did
+                np.fmax(reach, constant(0.0, reach), out=reach)
+                np.minimum(free, reach, out=free)
         return values, free
 
     # -- material ---------------------------------------------------------------------------

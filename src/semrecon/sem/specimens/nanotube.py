@@ -27,7 +27,7 @@ from semrecon.core.errors import ConfigError
 from semrecon.sem.specimens.base import SpecimenInfo
 from semrecon.sem.specimens.composite import CompositeSpecimen, check_positive
 from semrecon.sem.specimens.materials import CARBON
-from semrecon.sem.specimens.sdf import sphere
+from semrecon.sem.specimens.sdf import at_least, at_most, constant, select, sphere
 from semrecon.sem.specimens.texture import HeightField
 
 __all__ = ["NanotubeSpecimen"]
@@ -160,23 +160,26 @@ class NanotubeSpecimen(CompositeSpecimen):
         with np.errstate(divide="ignore", invalid="ignore"):
             start = np.abs(x * ux + z * uz) / np.sqrt(x * x + z * z)
             end = np.abs(end_x * ux + end_z * uz) / np.sqrt(end_x * end_x + end_z * end_z)
-        bound = np.where(np.isfinite(start) & np.isfinite(end), np.maximum(start, end),
-                         lateral)
+        finite = np.isfinite(start)
+        finite &= np.isfinite(end)
+        # np.where's numbers, branch-free (sdf.select)
+        bound = select(finite, np.maximum(start, end), lateral)
         y_low, y_high = np.minimum(y, end_y), np.maximum(y, end_y)
         cut_slope = dtype(self._cut_scale * (self._tilt + (
             self._fracture.slope_bound if self._fracture is not None else 0.0)))
         cut = np.maximum(cut_slope * lateral + dtype(self._cut_scale) * np.abs(uy), np.abs(uy))
-        bound = np.where(y_low < dtype(self._g_high) + reach, np.maximum(bound, cut), bound)
-        bound = np.where(y_high > dtype(self.length_um) - reach,
-                         np.maximum(bound, np.abs(uy)), bound)
+        bound = select(y_low < dtype(self._g_high) + reach, np.maximum(bound, cut), bound)
+        bound = select(y_high > dtype(self.length_um) - reach,
+                       np.maximum(bound, np.abs(uy)), bound)
         if self._chip is not None:
             cx, cy, cz, radius = (dtype(v) for v in self._chip)
             # distance from the chip's centre to the segment
-            along = np.clip((cx - x) * ux + (cy - y) * uy + (cz - z) * uz, 0, length)
+            along = np.minimum(at_least((cx - x) * ux + (cy - y) * uy + (cz - z) * uz, 0.0),
+                               length)
             px, py, pz = x + along * ux - cx, y + along * uy - cy, z + along * uz - cz
             near = px * px + py * py + pz * pz <= (radius + reach) ** 2
-            bound = np.where(near, dtype(1), bound)
-        return [np.minimum(bound, 1)]
+            bound = select(near, constant(1.0, bound), bound)
+        return [at_most(bound, 1.0)]
 
     def _cut_sdf(self, x, y, z):
         """SDF of the half-space y ≥ g(x, z) beyond the fracture: (g − y)/√(1 + max|∇g|²).
@@ -187,7 +190,10 @@ class NanotubeSpecimen(CompositeSpecimen):
         dtype = x.dtype.type
         scale = dtype(self._cut_scale)
         before, beyond = dtype(self._g_low) - y, dtype(self._g_high) - y
-        cut = np.where(before > 0, before, np.where(beyond < 0, beyond, 0)).astype(x.dtype)
+        # before > 0, else beyond < 0, else 0 (before ≤ beyond: at most one term is not 0)
+        cut = at_least(before, 0.0)
+        cut += at_most(beyond, 0.0)
+        cut = cut.astype(x.dtype, copy=False)
         sample = np.flatnonzero((beyond * scale > before) & (before * scale < beyond))
         if sample.size:
             xs, ys, zs = x[sample], y[sample], z[sample]

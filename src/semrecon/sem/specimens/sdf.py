@@ -19,16 +19,61 @@ from semrecon.core.errors import ShapeError
 
 __all__ = [
     "as_points",
+    "at_least",
+    "at_most",
     "box",
     "capped_cone",
+    "choose",
+    "constant",
+    "copysign_scalar",
     "halfspace",
     "intersection",
+    "negate_where",
+    "select",
     "smooth_union",
     "sphere",
     "subtraction",
     "union",
     "vertical_cylinder",
 ]
+
+
+#: Read-only arrays of one value per (value, dtype), sliced to each call's length.
+_CONSTANTS: dict = {}
+_CONSTANT_LENGTH = 1 << 16
+#: Below this many elements the helpers below call NumPy as written (the per-call cost
+#: decides there, not the loop).
+_SMALL = 2048
+
+
+def constant(value: float, like: np.ndarray) -> np.ndarray:
+    """A read-only array of ``value`` with the dtype and (1-D) shape of ``like``.
+
+    ``np.maximum(a, c)`` against such an array gives the same numbers as against the Python
+    scalar, about 3× faster on this NumPy (2.4): the scalar operand's loop is not vectorised
+    (17 µs against 5.7 µs on 32 k float32 points).
+    """
+    key = (float(value), like.dtype.char)
+    values = _CONSTANTS.get(key)
+    if values is None or values.size < like.size:
+        values = np.full(max(_CONSTANT_LENGTH, like.size), value, dtype=like.dtype)
+        values.setflags(write=False)
+        _CONSTANTS[key] = values
+    return values[:like.size]
+
+
+def at_least(a: np.ndarray, value: float, out=None) -> np.ndarray:
+    """``np.maximum(a, value)`` (the same numbers; faster for 1-D ``a``, :func:`constant`)."""
+    if a.ndim != 1 or a.size < _SMALL:
+        return np.maximum(a, value, out=out)
+    return np.maximum(a, constant(value, a), out=out)
+
+
+def at_most(a: np.ndarray, value: float, out=None) -> np.ndarray:
+    """``np.minimum(a, value)`` (the same numbers; faster for 1-D ``a``, :func:`constant`)."""
+    if a.ndim != 1 or a.size < _SMALL:
+        return np.minimum(a, value, out=out)
+    return np.minimum(a, constant(value, a), out=out)
 
 
 def as_points(points_um) -> np.ndarray:
@@ -60,14 +105,22 @@ def box(x, y, z, center, half_size, rounding: float = 0.0) -> np.ndarray:
     """
     cx, cy, cz = (float(v) for v in center)  # Python floats keep float32 inputs float32
     hx, hy, hz = (float(v) - rounding for v in half_size)
-    qx = np.abs(x - cx) - hx
-    qy = np.abs(y - cy) - hy
-    qz = np.abs(z - cz) - hz
-    inner = np.minimum(np.maximum(np.maximum(qx, qy), qz), 0)
-    np.maximum(qx, 0, out=qx)
-    np.maximum(qy, 0, out=qy)
-    np.maximum(qz, 0, out=qz)
-    outer = np.sqrt(qx * qx + qy * qy + qz * qz)
+    qx, qy, qz = (np.abs(c - o if o else c) for c, o in ((x, cx), (y, cy), (z, cz)))
+    qx -= hx
+    qy -= hy
+    qz -= hz
+    inner = np.maximum(qx, qy)
+    np.maximum(inner, qz, out=inner)
+    at_most(inner, 0.0, out=inner)
+    at_least(qx, 0.0, out=qx)
+    at_least(qy, 0.0, out=qy)
+    at_least(qz, 0.0, out=qz)
+    qx *= qx
+    qy *= qy
+    qz *= qz
+    qx += qy
+    qx += qz
+    outer = np.sqrt(qx, out=qx)
     outer += inner
     if rounding:
         outer -= rounding
@@ -101,6 +154,10 @@ def capped_cone(radial, z, z0, z1, r0, r1) -> np.ndarray:
     an array broadcastable against ``radial`` (one frustum per point or per candidate).
     After Quilez's ``sdCappedCone``, written for the (radial, z) half-plane.
     """
+    if (radial.ndim == 1 and radial.size >= _SMALL and np.shape(z) == radial.shape
+            and z.dtype == radial.dtype
+            and all(isinstance(v, float | int) for v in (z0, z1, r0, r1))):
+        return _capped_cone_columns(radial, z, float(z0), float(z1), float(r0), float(r1))
     half = 0.5 * (z1 - z0)
     q_z = z - 0.5 * (z0 + z1)
     # Distance to the caps' discs.
@@ -125,6 +182,103 @@ def capped_cone(radial, z, z0, z1, r0, r1) -> np.ndarray:
     distance = np.minimum(ca_x * ca_x + ca_y * ca_y, cb_x, out=cb_x)
     np.sqrt(distance, out=distance)
     return np.where(inside, -distance, distance)
+
+
+def _capped_cone_columns(radial, z, z0: float, z1: float, r0: float, r1: float) -> np.ndarray:
+    """:func:`capped_cone` for one frustum (scalar parameters) at 1-D columns: the same
+    numbers in fewer, vectorised NumPy passes (selects by bits, :func:`choose` and
+    :func:`negate_where`, instead of ``np.where``; clamps against :func:`constant` arrays)."""
+    half = 0.5 * (z1 - z0)
+    q_z = z - 0.5 * (z0 + z1)
+    below = q_z < 0
+    # Distance to the caps' discs: radius r0 below the middle, r1 above.
+    ca_x = radial - (choose(below, r0, r1, radial) if r0 != r1 else r1)
+    at_least(ca_x, 0.0, out=ca_x)
+    ca_y = np.abs(q_z)
+    ca_y -= half
+    k2_x = r1 - r0
+    k2_y = 2.0 * half
+    k2_dot = k2_x * k2_x + k2_y * k2_y
+    t = (r1 - radial) * k2_x + (half - q_z) * k2_y
+    t /= k2_dot
+    at_least(t, 0.0, out=t)
+    at_most(t, 1.0, out=t)
+    cb_x = (radial - r1) + k2_x * t
+    cb_y = (q_z - half) + k2_y * t
+    inside = cb_x < 0
+    inside &= ca_y < 0
+    cb_x *= cb_x
+    cb_y *= cb_y
+    cb_x += cb_y
+    ca_x *= ca_x
+    ca_y *= ca_y
+    ca_x += ca_y
+    distance = np.minimum(ca_x, cb_x, out=cb_x)
+    np.sqrt(distance, out=distance)
+    return negate_where(distance, inside)
+
+
+def choose(mask: np.ndarray, if_true: float, if_false: float, like: np.ndarray) -> np.ndarray:
+    """``np.where(mask, if_true, if_false)`` for two scalars, in ``like``'s float dtype, by
+    selecting bits (branch-free: ``np.where`` and masked copies slow down ~5× on masks
+    without long runs)."""
+    if like.dtype not in (np.float32, np.float64) or mask.ndim != 1 or mask.size < _SMALL:
+        return np.where(mask, if_true, if_false).astype(like.dtype, copy=False)
+    kind = np.uint32 if like.dtype == np.float32 else np.uint64
+    true_bits, false_bits = (np.array([v], dtype=like.dtype).view(kind)[0]
+                             for v in (if_true, if_false))
+    bits = mask.view(np.uint8).astype(kind)
+    np.negative(bits, out=bits)  # all ones where mask
+    bits &= true_bits ^ false_bits
+    bits ^= false_bits
+    return bits.view(like.dtype)
+
+
+def select(mask: np.ndarray, if_true: np.ndarray, if_false: np.ndarray) -> np.ndarray:
+    """``np.where(mask, if_true, if_false)`` for 1-D float arrays of one dtype and shape, by
+    selecting bits (branch-free, see :func:`choose`); a new array."""
+    dtype = if_true.dtype
+    if (mask.ndim != 1 or mask.dtype != np.bool_ or dtype not in (np.float32, np.float64)
+            or if_false.dtype != dtype or if_true.shape != mask.shape
+            or if_false.shape != mask.shape or mask.size < _SMALL):
+        return np.where(mask, if_true, if_false)
+    kind = np.uint32 if dtype == np.float32 else np.uint64
+    a = np.ascontiguousarray(if_true).view(kind)
+    b = np.ascontiguousarray(if_false).view(kind)
+    bits = mask.view(np.uint8).astype(kind)
+    np.negative(bits, out=bits)
+    bits &= np.bitwise_xor(a, b)
+    bits ^= b
+    return bits.view(dtype)
+
+
+def copysign_scalar(value: float, signs: np.ndarray) -> np.ndarray:
+    """``np.copysign(value, signs)`` for a scalar ``value`` ≥ 0 in the dtype of the 1-D
+    float array ``signs`` (by its sign bits; ``np.copysign`` is ~4× slower here)."""
+    dtype = signs.dtype
+    if (signs.ndim != 1 or dtype not in (np.float32, np.float64) or not value >= 0
+            or not signs.flags.c_contiguous or signs.size < _SMALL):
+        return np.copysign(dtype.type(value), signs)
+    kind = np.uint32 if dtype == np.float32 else np.uint64
+    sign_bit = kind(1) << kind(31 if dtype == np.float32 else 63)
+    bits = np.bitwise_and(signs.view(kind), sign_bit)
+    bits |= np.array([value], dtype=dtype).view(kind)[0]
+    return bits.view(dtype)
+
+
+def negate_where(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``np.where(mask, -values, values)`` in place for a contiguous float32/64 array
+    (a flip of the sign bit: the same numbers, ~3× faster than ``np.where``)."""
+    if (not values.flags.c_contiguous or values.ndim != 1 or mask.dtype != np.bool_
+            or mask.shape != values.shape or values.dtype not in (np.float32, np.float64)
+            or values.size < _SMALL):
+        return np.where(mask, -values, values)
+    bits, shift = ((values.view(np.uint32), 31) if values.dtype == np.float32
+                   else (values.view(np.uint64), 63))
+    sign = mask.view(np.uint8).astype(bits.dtype)
+    sign <<= shift
+    bits ^= sign
+    return values
 
 
 def halfspace(x, y, z, normal, offset: float) -> np.ndarray:

@@ -17,7 +17,16 @@ from semrecon.sem.specimens.base import SpecimenInfo
 from semrecon.sem.specimens.composite import CompositeSpecimen, check_pair, check_positive
 from semrecon.sem.specimens.materials import OXIDE_PARTICLE, SILICON, SILICON_WAFER
 from semrecon.sem.specimens.scatter import BinnedPrimitives
-from semrecon.sem.specimens.sdf import box, capped_cone, smooth_union
+from semrecon.sem.specimens.sdf import (
+    as_points,
+    at_least,
+    at_most,
+    box,
+    capped_cone,
+    constant,
+    select,
+    smooth_union,
+)
 from semrecon.sem.specimens.texture import hash_uniform
 
 __all__ = [
@@ -113,15 +122,57 @@ class PillarsSpecimen(CompositeSpecimen):
                               top - rounding) - rounding
         return [pillars, _substrate(x, y, z, *self._half, self._thickness)]
 
-    def _cells(self, x, y):
-        """Cell indices (column, row) and the point's offset from its cell's centre."""
+    #: Margin (µm) of the shortcut in :meth:`shape_sdf`, far above float32 rounding.
+    _SHAPE_SKIP_MARGIN_UM = 0.01
+
+    def shape_sdf(self, points_um: np.ndarray) -> np.ndarray:
+        """The untextured SDF, min(pillar, substrate), with the pillar's frustum evaluated
+        only where it may be the smaller: a pillar lies within ρ ≤ r_foot of its axis, so
+        its distance is at least ρ − r_foot, and where that exceeds the substrate's (by a
+        margin far above float32 rounding) the minimum is the substrate's. The same numbers
+        as the union of :meth:`part_sdfs`, in about half the time on the edge term's and
+        the shadow rays' points (most lie over the substrate between the pillars)."""
+        points = as_points(points_um)
+        x, y, z = points[:, 0], points[:, 1], points[:, 2]
+        substrate = _substrate(x, y, z, *self._half, self._thickness)
+        _, local_x, _, local_y = self._cells(x, y)
+        radial = np.sqrt(local_x * local_x + local_y * local_y)
+        foot, top, height, rounding = self._cone
+        need = np.flatnonzero(radial - foot <= substrate + self._SHAPE_SKIP_MARGIN_UM)
+        if need.size == 0:
+            return substrate
+        pillars = capped_cone(np.take(radial, need), np.take(z, need), -1.0, height - rounding,
+                              foot - rounding, top - rounding) - rounding
+        substrate[need] = np.minimum(pillars, np.take(substrate, need))
+        return substrate
+
+    def _cells(self, x, y, *, reuse: bool = False):
+        """Cell indices (column, row) and the point's offset from its cell's centre.
+
+        ``reuse``: the result of the last call for these very arrays (``x`` and ``y`` the
+        same objects), if any: :meth:`part_segment_lipschitz` needs the cells of the points
+        :meth:`part_sdfs` has just folded (the cache holds the arrays, so their ids stay
+        theirs).
+        """
+        if reuse:
+            cached = getattr(self, "_cell_cache", None)
+            self._cell_cache = None  # one use
+            if cached is not None and cached[0] is x and cached[1] is y:
+                return cached[2]
         pitch = self.pitch_um
         result = []
         for column, count in ((x, self.columns), (y, self.rows)):
             centre = 0.5 * (count - 1)
-            cell = np.minimum(np.maximum(np.round(column * (1.0 / pitch) + centre), 0),
-                              count - 1)
-            result += [cell, column - (cell - centre) * pitch]
+            cell = column * (1.0 / pitch)
+            cell += centre
+            np.rint(cell, out=cell)  # np.round's numbers
+            at_least(cell, 0.0, out=cell)
+            at_most(cell, float(count - 1), out=cell)
+            local = cell - centre
+            local *= pitch
+            np.subtract(column, local, out=local)
+            result += [cell, local]
+        self._cell_cache = (x, y, result)
         return result
 
     def part_segment_lipschitz(self, x, y, z, ux, uy, uz, length):
@@ -150,18 +201,36 @@ class PillarsSpecimen(CompositeSpecimen):
         if rounding <= reach:
             return [ones, ones]
         end_x, end_y, end_z = x + length * ux, y + length * uy, z + length * uz
-        column0, lx0, row0, ly0 = self._cells(x, y)
+        column0, lx0, row0, ly0 = self._cells(x, y, reuse=True)
         column1, lx1, row1, ly1 = self._cells(end_x, end_y)
-        same = (column0 == column1) & (row0 == row1)
-        rho_max = np.sqrt(np.maximum(lx0 * lx0 + ly0 * ly0, lx1 * lx1 + ly1 * ly1))
+        same = column0 == column1
+        same &= row0 == row1
+        rho2_0 = lx0 * lx0
+        rho2_0 += ly0 * ly0
+        rho2_1 = lx1 * lx1
+        rho2_1 += ly1 * ly1
+        rho_max = np.sqrt(np.maximum(rho2_0, rho2_1, out=rho2_0), out=rho2_0)
         # distance of the (horizontal projection of the) segment to the axis
         dx, dy = lx1 - lx0, ly1 - ly0
-        span2 = dx * dx + dy * dy
+        span2 = dx * dx
+        span2 += dy * dy
         with np.errstate(divide="ignore", invalid="ignore"):
-            along = np.minimum(np.maximum(-(lx0 * dx + ly0 * dy) / span2, 0), 1)
-        along = np.where(span2 > 0, along, 0)
-        cx, cy = lx0 + along * dx, ly0 + along * dy
-        rho_min = np.sqrt(cx * cx + cy * cy)
+            along = lx0 * dx
+            along += ly0 * dy
+            np.negative(along, out=along)
+            along /= span2
+        # clip to [0, 1] (fmax: 0/0 → 0), and 0 for a vertical segment
+        np.fmax(along, constant(0.0, along), out=along)
+        at_most(along, 1.0, out=along)
+        along = select(span2 > 0, along, constant(0.0, along))
+        dx *= along
+        dx += lx0
+        dy *= along
+        dy += ly0
+        dx *= dx
+        dy *= dy
+        dx += dy
+        rho_min = np.sqrt(dx, out=dx)
         r0, z0, r1, z1 = foot - rounding, -1.0, top - rounding, height - rounding
         side = float(np.hypot(r1 - r0, z1 - z0))
         k_rho, k_z = (r1 - r0) / side, (z1 - z0) / side
@@ -169,12 +238,22 @@ class PillarsSpecimen(CompositeSpecimen):
         z_low, z_high = np.minimum(z, end_z), np.maximum(z, end_z)
         q_low = (rho_max - dtype(r0)) * dtype(k_rho) + (z_low - dtype(z0)) * dtype(k_z)
         clear = rho_min - dtype(r1)
-        beside = same & (q_low >= 0) & (clear > 0)
+        beside = q_low >= 0
+        beside &= same
+        beside &= clear > 0
         with np.errstate(divide="ignore", invalid="ignore"):
-            corner = np.maximum(z_high - dtype(z1), 0) / clear
-        g_z = np.minimum(np.maximum(corner, dtype(abs(k_rho))), 1)
-        slope = np.sqrt(ux * ux + uy * uy) + np.abs(uz) * g_z
-        return [np.where(beside, np.minimum(slope, 1), dtype(1)), ones]
+            corner = z_high - dtype(z1)
+            at_least(corner, 0.0, out=corner)
+            corner /= clear
+        g_z = at_least(corner, float(dtype(abs(k_rho))), out=corner)
+        at_most(g_z, 1.0, out=g_z)
+        slope = ux * ux
+        slope += uy * uy
+        np.sqrt(slope, out=slope)
+        g_z *= np.abs(uz)
+        slope += g_z
+        at_most(slope, 1.0, out=slope)
+        return [select(beside, slope, constant(1.0, slope)), ones]
 
     def shape_bounds(self):
         hx, hy = self._half

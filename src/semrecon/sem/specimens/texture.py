@@ -169,6 +169,13 @@ class PeriodicNoise:
         self._flat = self._values.ravel()
         self.axis_gradient_bounds = trilinear_axis_gradient_bounds(self._values, cell)
         self._local = None  # per-cell slope bounds, built on first use
+        self._pairs = None  # (node, +z neighbour) pairs for the gathers, built on first use
+        self._local_merged = None  # the three local tables as rows of 4, built on first use
+        self._cells_cache = None  # the last sample's points and cells
+
+    _pairs = None
+    _local_merged = None
+    _cells_cache = None
 
     #: :meth:`local_axis_gradient_bounds` covers segments reaching this many cells.
     LOCAL_REACH_CELLS = 2
@@ -187,20 +194,50 @@ class PeriodicNoise:
         if self._local is None:
             self._local = _local_slope_tables(self._values, tuple(float(c) for c in self.cell_um),
                                               self.LOCAL_REACH_CELLS)
+            # whether 0 ≤ every entry ≤ the float32 global bound (for the max form below)
+            self._local_within = [bool(np.all(table >= 0) and np.all(
+                table <= np.float32(overall))) for table, overall in zip(
+                    self._local, self.axis_gradient_bounds, strict=True)]
         dtype = x.dtype if x.dtype in (np.float32, np.float64) else np.float64
         mask, half = self.size - 1, max(self.size // 2, 1)
+        # the cells of the points this field was just sampled at (the same arrays), if any
+        cached = self._cells_cache
+        cells = (cached[3] if cached is not None and cached[0] is x and cached[1] is y
+                 and cached[2] is z else None)
+        self._cells_cache = None  # one use
         index = None
-        for column, cell in zip((x, y, z), self.cell_um, strict=True):
-            cell_index = np.floor(column * dtype.type(1.0 / cell)).astype(np.int32)
-            cell_index &= mask
-            cell_index >>= 1  # the block of 2 × 2 × 2 cells
+        for axis, (column, cell) in enumerate(zip((x, y, z), self.cell_um, strict=True)):
+            if cells is None:
+                cell_index = np.floor(column * dtype.type(1.0 / cell)).astype(np.int32)
+                cell_index &= mask
+                cell_index >>= 1  # the block of 2 × 2 × 2 cells
+            else:
+                cell_index = cells[axis] >> 1
             index = cell_index if index is None else index * half + cell_index
+        if index.ndim == 1 and index.size >= _SMALL:  # the three tables side by side: one
+            # 16-byte gather per point
+            merged = self._local_merged
+            if merged is None:
+                table = np.zeros((self._local[0].size, 4), dtype=np.float32)
+                for axis in range(3):
+                    table[:, axis] = self._local[axis]
+                merged = self._local_merged = table.view(np.complex128).ravel()
+            gathered = np.take(merged, index).view(np.float32)
+            locals_ = [gathered[axis::4] for axis in range(3)]
+        else:
+            locals_ = [np.take(table, index) for table in self._local]
         result = []
-        for table, cell, reach, overall in zip(self._local, self.cell_um, extent,
-                                               self.axis_gradient_bounds, strict=True):
-            local = np.take(table, index)
+        for axis, (local, cell, reach, overall) in enumerate(zip(
+                locals_, self.cell_um, extent, self.axis_gradient_bounds, strict=True)):
             short = reach <= dtype.type((self.LOCAL_REACH_CELLS - 0.01) * cell)  # rounding
-            result.append(np.where(short, local, dtype.type(overall)))
+            if (dtype == np.float32 and local.ndim == 1 and local.size >= _SMALL
+                    and self._local_within[axis]):
+                # np.where(short, local, G) as max(local, G·¬short): 0 ≤ local ≤ G
+                long = np.logical_not(short, out=short).astype(np.float32)
+                long *= np.float32(overall)
+                result.append(np.maximum(local, long, out=long))
+            else:
+                result.append(np.where(short, local, dtype.type(overall)))
         return result
 
     def __call__(self, x, y, z) -> np.ndarray:
@@ -208,7 +245,8 @@ class PeriodicNoise:
         dtype = x.dtype if x.dtype in (np.float32, np.float64) else np.float64
         mask = self.size - 1
         stride = self.size + 1
-        weights = []
+        weights, cells = [], []
+        large = x.ndim == 1 and x.size >= _SMALL  # small calls: the plain form's fewer calls
         index = None
         for column, cell, step in zip((x, y, z), self.cell_um, (stride * stride, stride, 1),
                                       strict=True):
@@ -217,11 +255,36 @@ class PeriodicNoise:
             weights.append((scaled - floor).astype(dtype, copy=False))
             cell_index = floor.astype(np.int32)  # the grid has < 2^31 nodes
             cell_index &= mask
+            if large:
+                cells.append(cell_index.copy())
             cell_index *= step
             index = cell_index if index is None else index + cell_index
+        if large:  # for local_axis_gradient_bounds at the same points (held: ids stay theirs)
+            self._cells_cache = (x, y, z, cells)
         wx, wy, wz = weights
         flat, take = self._flat, np.take  # np.take gathers ~3× faster than flat[index]
         s1, s2 = stride, stride * stride
+        if flat.dtype == np.float32 and large:
+            # each gather fetches a node and its +z neighbour as one 8-byte pair: half the
+            # gathers, the same numbers
+            pairs = self._pairs
+            if pairs is None:
+                table = np.empty((flat.size, 2), dtype=np.float32)
+                table[:, 0] = flat
+                table[:-1, 1] = flat[1:]
+                table[-1, 1] = 0.0  # never read: the last node has no +z neighbour
+                pairs = self._pairs = table.view(np.complex64).ravel()
+            corners = []
+            for offset in (0, s1, s2, s2 + s1):
+                both = take(pairs, index + offset if offset else index).view(np.float32)
+                low = both[0::2].copy()
+                low += (both[1::2] - low) * wz
+                corners.append(low)
+            c00, c01, c10, c11 = corners
+            c00 += (c01 - c00) * wy
+            c10 += (c11 - c10) * wy
+            c00 += (c10 - c00) * wx
+            return c00.astype(dtype, copy=False)
         c00 = take(flat, index)
         c00 += (take(flat, index + 1) - c00) * wz
         c01 = take(flat, index + s1)
@@ -308,8 +371,8 @@ class HeightField:
         sx, sy = x * inverse, y * inverse
         fx, fy = np.floor(sx), np.floor(sy)
         wx, wy = (sx - fx).astype(dtype), (sy - fy).astype(dtype)
-        ix = np.mod(fx.astype(np.int64), self.count)
-        iy = np.mod(fy.astype(np.int64), self.count)
+        ix = _periodic_index(fx, self.count)
+        iy = _periodic_index(fy, self.count)
         index = ix * stride + iy
         flat, take = self._flat, np.take
         c0 = take(flat, index)
@@ -318,6 +381,35 @@ class HeightField:
         c1 += (take(flat, index + stride + 1) - c1) * wy
         c0 += (c1 - c0) * wx
         return c0.astype(dtype, copy=False)
+
+
+def _periodic_index(floor: np.ndarray, count: int) -> np.ndarray:
+    """``np.mod(floor.astype(np.int64), count)`` for whole-number floats ``floor``: by
+    v − c·⌊v / c⌋ in float64, exact for |v| < 2³¹ and c < 2²⁰ (v / c is then never within
+    float64 rounding of the next integer), ~10× faster than NumPy's int64 modulo."""
+    if floor.size < _SMALL or count >= 1 << 20:  # small: fewer NumPy calls win
+        return np.mod(floor.astype(np.int64), count)
+    low, high = floor.min(), floor.max()
+    if -count <= low and high < 2 * count:
+        # within one period either side (the usual case): int32 and two conditional
+        # shifts by the period, from the sign bits
+        index = floor.astype(np.int32)
+        index += (index >> 31) & np.int32(count)
+        index -= ((np.int32(count - 1) - index) >> 31) & np.int32(count)
+        return index.astype(np.int64)
+    values = floor.astype(np.float64)
+    if not (np.abs(low) < 2.0 ** 31 and np.abs(high) < 2.0 ** 31):
+        return np.mod(floor.astype(np.int64), count)
+    quotient = values / count
+    np.floor(quotient, out=quotient)
+    quotient *= count
+    values -= quotient
+    return values.astype(np.int64)
+
+
+#: Below this many points the forms with fewer NumPy calls are used (the per-call cost
+#: decides there): as :data:`semrecon.sem.specimens.sdf._SMALL`.
+_SMALL = 2048
 
 
 _PRIMES = (np.uint64(0x9E3779B185EBCA87), np.uint64(0xC2B2AE3D27D4EB4F),
