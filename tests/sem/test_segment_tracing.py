@@ -74,6 +74,22 @@ def _segments_beside_walls(name: str, rng, count: int):
     return start, direction
 
 
+def _certified_free_distances(specimen, start, direction, span, samples: int):
+    """Segment tracing's ``(values, free, outside)`` on the given segments, checked: the
+    values are the SDF's, the free distance never exceeds the span, and the textured SDF
+    stays positive on ``samples`` points along [0, free) of every segment that starts outside."""
+    values, free = specimen.segment_sdf(start.astype(np.float32), direction.astype(np.float32),
+                                        span.astype(np.float32))
+    assert np.array_equal(values, specimen.sdf(start.astype(np.float32)))
+    outside = values > 0
+    assert np.all(free[outside] <= span[outside] * (1 + 1e-6))
+    fractions = np.linspace(0, 1, samples, endpoint=False)
+    points = start[:, None] + (free[:, None] * fractions)[..., None] * direction[:, None]
+    inner = specimen.sdf(points.reshape(-1, 3).astype(np.float32)).reshape(points.shape[:2])
+    assert np.all(inner[outside] > -1e-6)
+    return values, free, outside
+
+
 @pytest.mark.parametrize("name", ["pillars", "nanotube"])
 def test_free_distance_along_a_ray_holds_no_surface(name):
     """The certified free distance of segment tracing: the textured SDF stays positive on a
@@ -83,15 +99,7 @@ def test_free_distance_along_a_ray_holds_no_surface(name):
     rng = np.random.default_rng(1)
     start, direction = _segments_beside_walls(name, rng, 3000)
     span = rng.uniform(0.05, 6.0, len(start))
-    values, free = specimen.segment_sdf(start.astype(np.float32), direction.astype(np.float32),
-                                        span.astype(np.float32))
-    assert np.array_equal(values, specimen.sdf(start.astype(np.float32)))
-    outside = values > 0
-    assert np.all(free[outside] <= span[outside] * (1 + 1e-6))
-    fractions = np.linspace(0, 1, 400, endpoint=False)
-    samples = start[:, None] + (free[:, None] * fractions)[..., None] * direction[:, None]
-    inner = specimen.sdf(samples.reshape(-1, 3).astype(np.float32)).reshape(samples.shape[:2])
-    assert np.all(inner[outside] > -1e-6)
+    values, free, outside = _certified_free_distances(specimen, start, direction, span, 400)
     # faster than plain sphere tracing where the rays graze the walls
     plain = values[outside] / specimen.lipschitz
     assert np.median(free[outside] / np.minimum(plain, span[outside])) > 2.0
@@ -186,17 +194,9 @@ def test_multihole_cube_free_distance_holds_no_surface():
     rng = np.random.default_rng(2)
     start, direction, kind = _cube_segments(rng, 4000)
     span = rng.uniform(0.05, 30.0, len(start))
-    values, free = cube.segment_sdf(start.astype(np.float32), direction.astype(np.float32),
-                                    span.astype(np.float32))
-    assert np.array_equal(values, cube.sdf(start.astype(np.float32)))
-    outside = values > 0
-    assert np.all(free[outside] <= span[outside] * (1 + 1e-6))
-    fractions = np.linspace(0, 1, 500, endpoint=False)
-    samples = start[:, None] + (free[:, None] * fractions)[..., None] * direction[:, None]
-    inner = cube.sdf(samples.reshape(-1, 3).astype(np.float32)).reshape(samples.shape[:2])
+    values, free, outside = _certified_free_distances(cube, start, direction, span, 500)
     for k in range(4):  # every kind of wall is tested
         assert (outside & (kind == k)).sum() > 200
-    assert np.all(inner[outside] > -1e-6)
     plain = np.minimum(values / cube.lipschitz, span)
     beside = outside & (kind == 0)
     assert np.median(free[beside] / plain[beside]) > 2.0
