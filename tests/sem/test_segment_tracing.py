@@ -105,6 +105,19 @@ def test_free_distance_along_a_ray_holds_no_surface(name):
     assert np.median(free[outside] / np.minimum(plain, span[outside])) > 2.0
 
 
+def _vertical_traces(specimen, origins_nm, tolerance_um: float):
+    """Rays straight down (−z) from ``origins_nm`` (N, 3), traced by plain sphere tracing and
+    by segment tracing: the two ``trace_primary_rays`` results."""
+    count = len(origins_nm)
+    grid = origins_nm.reshape(count, 1, 3), np.tile([0.0, 0.0, -1.0], (count, 1, 1))
+    bounds_nm = specimen.bounds_um * 1e3
+    sdf = float32_sdf(specimen.sdf)
+    plain = trace_primary_rays(sdf, *grid, bounds_nm, tolerance_um=tolerance_um, tile=1)
+    segment = trace_primary_rays(sdf, *grid, bounds_nm, tolerance_um=tolerance_um, tile=1,
+                                 segment_sdf=float32_segment_sdf(specimen.segment_sdf))
+    return plain, segment
+
+
 def test_segment_tracing_meets_the_analytic_wall_of_an_untextured_pillar():
     """Vertical rays beside an untextured pillar's tapered wall (1°, seen edge-on from
     above): the depth of segment tracing is that of plain sphere tracing to far below a
@@ -113,13 +126,7 @@ def test_segment_tracing_meets_the_analytic_wall_of_an_untextured_pillar():
     pillars = get_specimen("pillars", texture=0.0)
     rho = np.linspace(6.01, 6.32, 64)  # beside the wall (foot radius 6.33 µm at z = 0)
     origins_nm = np.stack([rho, np.full(64, -16.0), np.full(64, 30.0)], axis=1) * 1e3
-    directions = np.tile([0.0, 0.0, -1.0], (64, 1))
-    grid = origins_nm.reshape(64, 1, 3), directions.reshape(64, 1, 3)
-    bounds_nm = pillars.bounds_um * 1e3
-    sdf = float32_sdf(pillars.sdf)
-    plain = trace_primary_rays(sdf, *grid, bounds_nm, tolerance_um=0.01, tile=1)
-    segment = trace_primary_rays(sdf, *grid, bounds_nm, tolerance_um=0.01, tile=1,
-                                 segment_sdf=float32_segment_sdf(pillars.segment_sdf))
+    plain, segment = _vertical_traces(pillars, origins_nm, tolerance_um=0.01)
     assert plain.hit.all() and segment.hit.all()
     assert np.max(np.abs(plain.t_nm - segment.t_nm)) < 1.0  # nm (a pixel is ~200 nm)
     z_hit = 30.0 - segment.t_nm / 1e3
@@ -224,13 +231,7 @@ def test_segment_tracing_meets_the_analytic_untextured_cube(where):
         y = np.zeros(count)
         floor, wall = 17.5, 4.0
     origins_nm = np.stack([x, y, np.full(count, 60.0)], axis=1) * 1e3
-    directions = np.tile([0.0, 0.0, -1.0], (count, 1))
-    grid = origins_nm.reshape(count, 1, 3), directions.reshape(count, 1, 3)
-    bounds_nm = cube.bounds_um * 1e3
-    sdf = float32_sdf(cube.sdf)
-    plain = trace_primary_rays(sdf, *grid, bounds_nm, tolerance_um=0.02, tile=1)
-    segment = trace_primary_rays(sdf, *grid, bounds_nm, tolerance_um=0.02, tile=1,
-                                 segment_sdf=float32_segment_sdf(cube.segment_sdf))
+    plain, segment = _vertical_traces(cube, origins_nm, tolerance_um=0.02)
     assert plain.hit.all() and segment.hit.all()
     # plain sphere tracing agrees wherever it reached the surface: a ray crawling within
     # 1 nm of a wall may spend its 256 steps of one tolerance each before the floor
