@@ -224,14 +224,7 @@ def choose(mask: np.ndarray, if_true: float, if_false: float, like: np.ndarray) 
     without long runs)."""
     if like.dtype not in (np.float32, np.float64) or mask.ndim != 1 or mask.size < _SMALL:
         return np.where(mask, if_true, if_false).astype(like.dtype, copy=False)
-    kind = np.uint32 if like.dtype == np.float32 else np.uint64
-    true_bits, false_bits = (np.array([v], dtype=like.dtype).view(kind)[0]
-                             for v in (if_true, if_false))
-    bits = mask.view(np.uint8).astype(kind)
-    np.negative(bits, out=bits)  # all ones where mask
-    bits &= true_bits ^ false_bits
-    bits ^= false_bits
-    return bits.view(like.dtype)
+    return select(mask, constant(if_true, like), constant(if_false, like))
 
 
 def select(mask: np.ndarray, if_true: np.ndarray, if_false: np.ndarray) -> np.ndarray:
