@@ -112,10 +112,10 @@ def _close_along_border(edges: np.ndarray, bright: np.ndarray) -> np.ndarray:
     for index, cuts in sides:
         line = bright[index]
         piece = np.cumsum(cuts)  # pieces between (runs of) cuts; cut pixels stay edges
-        for label in np.unique(piece[~cuts]):
-            members = (piece == label) & ~cuts
-            if line[members].mean() > 0.5:
-                closed[index] |= members
+        free = ~cuts
+        bright_share = (np.bincount(piece[free], weights=line[free], minlength=piece[-1] + 1)
+                        / np.maximum(np.bincount(piece[free], minlength=piece[-1] + 1), 1))
+        closed[index] |= free & (bright_share[piece] > 0.5)
         closed[index] |= cuts & line
     return closed
 
