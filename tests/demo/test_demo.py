@@ -118,6 +118,9 @@ def test_cube_figures_are_finite_and_sane(demo):
         assert results["cube_check_failed"].endswith(".")
     else:
         assert math.isfinite(results["edge_error_mean_pct"])
+        # The summary splits the error into the lateral edges and the height (vertical).
+        assert {"lateral_edge_error_signed_pct", "vertical_edge_error_signed_pct"} <= set(results)
+    assert results["predicted_depth_sigma_um"] > 0
 
 
 def test_summary_table_shows_ours_beside_the_papers(demo):

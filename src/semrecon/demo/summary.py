@@ -80,6 +80,8 @@ def _cube(root: Path) -> dict[str, Any]:
         if truth.get("depth_rmse_nm") is not None:
             results["depth_rmse_um"] = truth["depth_rmse_nm"] / 1000.0
             results["depth_mae_um"] = truth["depth_mae_nm"] / 1000.0
+        if metrics.get("predicted_depth_sigma_nm") is not None:
+            results["predicted_depth_sigma_um"] = metrics["predicted_depth_sigma_nm"] / 1000.0
     check = _json(root / CUBE_EPI / CUBE_CHECK_FILE)
     if check.get("failed"):
         results["cube_check_failed"] = check["failed"]
@@ -90,6 +92,10 @@ def _cube(root: Path) -> dict[str, Any]:
         results["edge_error_mean_pct"] = overall["mean_pct"]
         results["edge_error_min_pct"] = overall["min_pct"]
         results["edge_error_max_pct"] = overall["max_pct"]
+        groups = check["errors"]["groups"]
+        for group in ("lateral", "vertical"):
+            if group in groups:
+                results[f"{group}_edge_error_signed_pct"] = groups[group]["mean_signed_pct"]
     return results
 
 
@@ -167,9 +173,18 @@ def summary_lines(results: dict[str, dict[str, Any]]) -> list[str]:
                 "edge_error_mean_pct", "edge_error_min_pct", "edge_error_max_pct")),
             " / ".join(_paper(q, "cube") for q in ("mean error (%)", "min error (%)",
                                                    "max error (%)")))
+        if "vertical_edge_error_signed_pct" in cube:
+            # The vertical edges are the cube's height, read from depth alone: below the
+            # per-pixel depth noise they are a draw of it (docs/walkthrough.md).
+            row("signed error: lateral / vertical edges (%)",
+                " / ".join(_number(cube.get(f"{g}_edge_error_signed_pct"), 2)
+                           for g in ("lateral", "vertical")))
     if "depth_rmse_um" in cube:
         row("depth vs truth: RMSE / MAE (µm)",
             f"{_number(cube['depth_rmse_um'])} / {_number(cube.get('depth_mae_um'))}")
+    if "predicted_depth_sigma_um" in cube:
+        row("depth noise per pixel, predicted σ (µm)",
+            _number(cube["predicted_depth_sigma_um"]))
     table = [r for r in rows if isinstance(r, tuple)]
     width = max(len(r[0]) for r in table)
     value_width = max(len(r[1]) for r in table)
