@@ -35,6 +35,9 @@ def test_train_eval_export_from_the_command_line(tmp_path, capsys):
         assert (eval_dir / f"view_{drawn:04d}_{suffix}.png").is_file()
     if "chamfer_um" in metrics["geometry"]:
         assert (eval_dir / "mesh.ply").is_file() and metrics["geometry"]["tau_um"] == 1.0
+    # The held-out renders' first surface against the synthetic series' true mesh.
+    visible = metrics["visible_surface"]
+    assert visible["points"] > 0 and 0 <= visible["median_um"] <= visible["p90_um"]
 
     assert main(["export", str(dataset.root), "--out", str(tmp_path / "ns")]) == 0
     assert main(["export", str(tmp_path / "ns"), "--out", str(tmp_path / "back")]) == 0

@@ -5,7 +5,12 @@ import pytest
 import trimesh
 
 from semrecon.core.errors import ShapeError
-from semrecon.metrics.geometry import chamfer_fscore, crop_mesh_to_box, mesh_metrics
+from semrecon.metrics.geometry import (
+    chamfer_fscore,
+    crop_mesh_to_box,
+    mesh_metrics,
+    surface_point_metrics,
+)
 
 
 def test_identical_point_sets_score_perfectly():
@@ -50,3 +55,27 @@ def test_bad_inputs_are_refused():
         chamfer_fscore(np.zeros((0, 3)), np.zeros((3, 3)), tau=1)
     with pytest.raises(ShapeError, match="tau"):
         chamfer_fscore(np.zeros((3, 3)), np.zeros((3, 3)), tau=0)
+
+
+def test_surface_points_off_a_sphere_by_a_known_radius():
+    """Points on a sphere of radius 10.5 µm against a true 10 µm sphere are 0.5 µm off,
+    to within the true surface's sampling (half its spacing) and the facets' sag."""
+    truth = trimesh.creation.icosphere(subdivisions=5, radius=10_000.0)  # nm
+    directions = np.random.default_rng(3).normal(size=(3000, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    for radius_nm, expected_um in ((10_000.0, 0.0), (10_500.0, 0.5), (12_000.0, 2.0)):
+        points = radius_nm * directions
+        result = surface_point_metrics(points, truth, tau_um=1.0, samples=200_000)
+        slack = result["sample_spacing_um"]
+        assert result["median_um"] == pytest.approx(expected_um, abs=slack)
+        assert result["p90_um"] == pytest.approx(expected_um, abs=slack)
+        assert result["within_tau"] == (1.0 if expected_um < 1.0 else 0.0)
+        assert result["points"] == 3000
+
+
+def test_surface_points_refuse_empty_or_misshapen_input():
+    truth = trimesh.creation.icosphere(subdivisions=2, radius=1000.0)
+    with pytest.raises(ShapeError, match="no finite surface point"):
+        surface_point_metrics(np.full((4, 3), np.nan), truth, tau_um=1.0, samples=1000)
+    with pytest.raises(ShapeError, match=r"shape \(N, 3\)"):
+        surface_point_metrics(np.zeros((4, 2)), truth, tau_um=1.0, samples=1000)

@@ -15,7 +15,8 @@ from scipy.spatial import cKDTree
 
 from semrecon.core.errors import ShapeError
 
-__all__ = ["chamfer_fscore", "crop_mesh_to_box", "mesh_metrics", "sample_surface"]
+__all__ = ["chamfer_fscore", "crop_mesh_to_box", "mesh_metrics", "sample_surface",
+           "surface_point_metrics"]
 
 
 def sample_surface(mesh: trimesh.Trimesh, count: int, *, seed: int = 0) -> np.ndarray:
@@ -100,3 +101,47 @@ def mesh_metrics(reconstruction: trimesh.Trimesh, truth: trimesh.Trimesh, *, tau
     result = chamfer_fscore(points[0], points[1], tau=tau_um)
     return {f"{k}_um" if k in ("accuracy", "completeness", "chamfer", "tau") else k: v
             for k, v in result.items()}
+
+
+def surface_point_metrics(points_nm: np.ndarray, truth: trimesh.Trimesh, *, tau_um: float,
+                          unit_nm: float = 1.0, samples: int = 1_000_000, seed: int = 0
+                          ) -> dict[str, float]:
+    """How far points said to lie on a surface (e.g. a rendered depth map's) are from it.
+
+    One-sided: the distance (µm) from each point to the nearest of ``samples`` points spread
+    uniformly over ``truth`` — the Chamfer's *accuracy* for points that need not come from
+    a mesh, with no completeness term (a depth map shows only what its view sees). The
+    sampling adds at most about half the samples' spacing, √(area / samples) / 2.
+
+    Parameters
+    ----------
+    points_nm : ndarray, shape (N, 3)
+        Points in nm (non-finite rows are dropped).
+    truth : trimesh.Trimesh
+        Vertices in units of ``unit_nm`` nanometres.
+    tau_um : float
+        Threshold (µm) for the share of points within it.
+
+    Returns
+    -------
+    dict
+        ``median_um``, ``mean_um``, ``p90_um``, ``within_tau`` (share of points closer than
+        τ), ``tau_um``, ``points`` and ``sample_spacing_um``.
+    """
+    points = np.asarray(points_nm, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ShapeError(f"surface points must have shape (N, 3), got {points.shape}.")
+    points = points[np.all(np.isfinite(points), axis=1)] / 1000.0
+    if len(points) == 0:
+        raise ShapeError("no finite surface point to compare with the true surface.")
+    if not tau_um > 0:
+        raise ShapeError(f"the threshold tau must be positive, got {tau_um!r}.")
+    mesh = truth.copy()
+    mesh.apply_scale(unit_nm / 1000.0)  # → µm
+    surface = sample_surface(mesh, samples, seed=seed)
+    distance, _ = cKDTree(surface, balanced_tree=False, compact_nodes=False).query(points)
+    return {"median_um": float(np.median(distance)), "mean_um": float(distance.mean()),
+            "p90_um": float(np.percentile(distance, 90)),
+            "within_tau": float(np.mean(distance < tau_um)), "tau_um": float(tau_um),
+            "points": len(points),
+            "sample_spacing_um": float(np.sqrt(mesh.area / samples))}

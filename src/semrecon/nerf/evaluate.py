@@ -31,20 +31,20 @@ from semrecon.core.atomic import atomic_write_json, save_npy_atomic
 from semrecon.core.images import read_image, read_mask
 from semrecon.core.progress import progress
 from semrecon.core.records import Dataset
-from semrecon.geometry import project_points
+from semrecon.geometry import generate_rays, project_points
 from semrecon.mesh.marching import density_to_mesh
 from semrecon.mesh.ply import read_ply, write_ply
-from semrecon.metrics.geometry import mesh_metrics
+from semrecon.metrics.geometry import mesh_metrics, surface_point_metrics
 from semrecon.metrics.image import image_metrics
 from semrecon.nerf.config import EvalConfig
 from semrecon.nerf.orbit import orbit_views
 from semrecon.nerf.pictures import colour_depth, contact_sheet, panel, write_gif, write_png
 from semrecon.nerf.retrack import image_shift_px
 from semrecon.nerf.run import LoadedRun, load_run
-from semrecon.nerf.scene import load_target
+from semrecon.nerf.scene import crop_uv, load_target
 
 __all__ = ["EvalConfig", "align_anchor", "density_mesh", "evaluate_run", "fill_enclosed_voids",
-           "heldout_metrics", "observed_box_nm"]
+           "heldout_metrics", "observed_box_nm", "surface_points_nm", "visible_surface"]
 
 CONVENTION = ("PSNR = 10 log10(1/MSE), images in [0, 1]; SSIM: 11x11 Gaussian window, "
               "sigma 1.5, K1 0.01, K2 0.03 (scikit-image, population covariance); mean over "
@@ -96,16 +96,42 @@ def align_anchor(run: LoadedRun, index: int, render: dict, target: np.ndarray,
     return best, anchor - recorded
 
 
+#: Rendered surface points kept per held-out view for :func:`visible_surface`.
+_SURFACE_POINTS_PER_VIEW = 20_000
+
+
+def surface_points_nm(run: LoadedRun, index: int, depth_nm: np.ndarray) -> np.ndarray:
+    """The rendered first surface of frame ``index`` in {W} (nm), (N, 3), finite depths only.
+
+    ``depth_nm`` is :meth:`LoadedRun.render_view`'s depth (H, W of the run's region) along
+    the frame's own rays (recorded pose and anchor, eq. 8–9).
+    """
+    frame = run.dataset.frames[index]
+    camera = run.dataset.camera
+    uv = crop_uv(camera.width, camera.height, run.config.region)
+    origins, directions = generate_rays(camera, frame.pose, uv, anchor_px=frame.anchor_px)
+    depth = np.asarray(depth_nm, dtype=np.float64).ravel()
+    seen = np.isfinite(depth)
+    return origins[seen] + depth[seen, None] * directions[seen]
+
+
 def heldout_metrics(run: LoadedRun, frames: list[int], *, keep: set[int] = frozenset(),
-                    align_px: float = 0.0) -> tuple[list[dict], dict[int, dict]]:
+                    align_px: float = 0.0, surface: list | None = None
+                    ) -> tuple[list[dict], dict[int, dict]]:
     """Per-view metrics (and the renders of the frames in ``keep``).
 
     With ``align_px`` > 0 each row also holds ``aligned``: the same figures after
-    :func:`align_anchor` (and the anchor shift it found, px).
+    :func:`align_anchor` (and the anchor shift it found, px). A ``surface`` list receives
+    each view's rendered surface points (nm, at most ``_SURFACE_POINTS_PER_VIEW``, evenly
+    strided).
     """
     rows, kept = [], {}
     for index in progress(frames, desc="held-out views", unit="view"):
         render = run.render_view(index)
+        if surface is not None:
+            points = surface_points_nm(run, index, render["depth_nm"])
+            stride = max(1, -(-len(points) // _SURFACE_POINTS_PER_VIEW))
+            surface.append(points[::stride])
         target = load_target(run.dataset, index, run.config.region)
         row = {"frame": index, "angle_deg": run.dataset.frames[index].angle_deg,
                "tilt_deg": run.dataset.frames[index].tilt_deg,
@@ -244,6 +270,13 @@ def _orbit(run: LoadedRun, config: EvalConfig, out: Path) -> dict:
             "files": ["orbit_images.png", "orbit_depth.png", "turntable.gif"]}
 
 
+def _truth_mesh_nm(dataset: Dataset) -> trimesh.Trimesh:
+    """The simulator's true mesh of the dataset, vertices in nm."""
+    truth = read_ply(dataset.path_of(dataset.truth_mesh))
+    scale = 1000.0 if (truth.units or "nm") in ("um", "µm") else 1.0
+    return trimesh.Trimesh(truth.vertices * scale, truth.faces, process=False)
+
+
 def _geometry(run: LoadedRun, config: EvalConfig, out: Path) -> dict | None:
     mesh = density_mesh(run, voxel_px=config.mesh_voxel_px)
     if len(mesh.faces) == 0:
@@ -256,15 +289,29 @@ def _geometry(run: LoadedRun, config: EvalConfig, out: Path) -> dict | None:
     dataset = run.dataset
     if dataset.truth_mesh is None:
         return result
-    truth = read_ply(dataset.path_of(dataset.truth_mesh))
-    scale = 1000.0 if (truth.units or "nm") in ("um", "µm") else 1.0
-    truth_mesh = trimesh.Trimesh(truth.vertices * scale, truth.faces, process=False)
+    truth_mesh = _truth_mesh_nm(dataset)
     lower, upper = observed_box_nm(run)
     metrics = mesh_metrics(mesh, truth_mesh, tau_um=config.tau_um, box_nm=(lower, upper))
     result.update(metrics)
     result["compared_box_nm"] = [lower.tolist(), upper.tolist()]
     result["note"] = ("both surfaces cropped to the box every training view images, "
                       "sampled uniformly (200k points each)")
+    return result
+
+
+def visible_surface(run: LoadedRun, points_nm: list[np.ndarray], config: EvalConfig
+                    ) -> dict | None:
+    """The held-out renders' first surface (depth where opacity ≥ 0.5) against the true
+    mesh: what the images constrain, unlike the density mesh's inside (simulated data)."""
+    dataset = run.dataset
+    if dataset.truth_mesh is None or not points_nm:
+        return None
+    points = np.concatenate(points_nm)
+    if len(points) == 0:
+        return {"error": "no held-out render reaches opacity 0.5 anywhere"}
+    result = surface_point_metrics(points, _truth_mesh_nm(dataset), tau_um=config.tau_um)
+    result["note"] = ("distance from each held-out view's rendered depth (where its opacity "
+                      "≥ 0.5, recorded pose and anchor) to the true surface; one-sided")
     return result
 
 
@@ -278,7 +325,9 @@ def evaluate_run(run_dir: str | os.PathLike, config: EvalConfig | None = None, *
     out.mkdir(parents=True, exist_ok=True)
     frames = _spread(run.test_frames, config.max_views)
     drawn = set(_spread(frames, config.pictures)) if config.pictures else set()
-    rows, kept = heldout_metrics(run, frames, keep=drawn, align_px=config.align_px)
+    surface: list[np.ndarray] = []
+    rows, kept = heldout_metrics(run, frames, keep=drawn, align_px=config.align_px,
+                                 surface=surface if config.mesh else None)
     metrics: dict = {
         "model": run.config.model, "run": str(run.root), "dataset": run.info["dataset"],
         "iterations": run.info.get("iterations"), "train_seconds": run.info.get("train_seconds"),
@@ -307,6 +356,9 @@ def evaluate_run(run_dir: str | os.PathLike, config: EvalConfig | None = None, *
         metrics["orbit"] = _orbit(run, config, out)
     if config.mesh:
         metrics["geometry"] = _geometry(run, config, out)
+        visible = visible_surface(run, surface, config)
+        if visible is not None:
+            metrics["visible_surface"] = visible
     metrics["eval_seconds"] = time.perf_counter() - started
     atomic_write_json(out / "metrics.json", metrics)
     return metrics
