@@ -2,6 +2,8 @@
 
 import json
 
+import numpy as np
+
 from semrecon.cli import main
 from tests.nerf.synthetic import make_rotation_dataset
 
@@ -61,3 +63,21 @@ def test_bad_use_gets_one_clear_line(tmp_path, capsys):
               "--iters", "2"])
     except SystemExit as done:
         assert done.code == 2
+
+
+def test_eval_scores_a_region_other_than_the_trained_one(tmp_path, capsys):
+    """A field trained on whole frames is scored on a sub-region (as the paper's 300×300 of
+    the nanotube's 640×480 frames); a region outside the frames is refused in one line."""
+    dataset = make_rotation_dataset(tmp_path / "ds", size=24, views=6)
+    run = tmp_path / "run"
+    assert main(["train", str(dataset.root), "--out", str(run), "--iters", "10", *FAST]) == 0
+    capsys.readouterr()
+    assert main(["eval", str(run), "--json", "--orbit", "0", "--pictures", "1", "--no-mesh",
+                 "--align-px", "0", "--region", "4,2,12,14"]) == 0
+    metrics = json.loads(capsys.readouterr().out)
+    assert metrics["region"] == [4, 2, 12, 14]
+    drawn = int(metrics["pictures"][0][len("heldout_"):-len(".png")])
+    assert np.load(run / "eval" / f"depth_{drawn:04d}.npy").shape == (14, 12)
+    assert main(["eval", str(run), "--orbit", "0", "--region", "16,16,12,12"]) == 1
+    error = capsys.readouterr().err.strip()
+    assert error.count("\n") == 0 and "must lie inside the 24×24 px frames" in error

@@ -189,3 +189,7 @@ class EvalConfig:
     align_px: float = option(2.0, "also score each held-out view with its anchor re-tracked "
                              "against the model's render, by up to this many pixels (0: "
                              "only the recorded anchors)")
+    region: tuple[int, int, int, int] | None = option(
+        None, "score, draw and compare geometry in this pixel region U0,V0,WIDTH,HEIGHT of "
+        "the frames instead of the training region (e.g. the paper's 300×300 of a field "
+        "trained on whole frames)", parse=parse_region, metavar="U0,V0,W,H")

@@ -17,6 +17,7 @@ the density, nm) compared with the simulator's true mesh by Chamfer distance and
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -321,6 +322,9 @@ def evaluate_run(run_dir: str | os.PathLike, config: EvalConfig | None = None, *
     config = EvalConfig() if config is None else config
     started = time.perf_counter()
     run = load_run(run_dir, device=device)
+    if config.region is not None:  # score another region than the one trained on
+        crop_uv(run.dataset.camera.width, run.dataset.camera.height, config.region)  # checks
+        run.config = dataclasses.replace(run.config, region=tuple(config.region))
     out = run.root / "eval"
     out.mkdir(parents=True, exist_ok=True)
     frames = _spread(run.test_frames, config.max_views)
@@ -332,6 +336,7 @@ def evaluate_run(run_dir: str | os.PathLike, config: EvalConfig | None = None, *
         "model": run.config.model, "run": str(run.root), "dataset": run.info["dataset"],
         "iterations": run.info.get("iterations"), "train_seconds": run.info.get("train_seconds"),
         "convention": CONVENTION, "views_scored": len(rows),
+        "region": None if run.config.region is None else list(run.config.region),
         "psnr": _mean(rows, "psnr"), "ssim": _mean(rows, "ssim"), "mse": _mean(rows, "mse"),
     }
     if any("truth" in r for r in rows):
