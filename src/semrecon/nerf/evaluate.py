@@ -12,7 +12,9 @@ depth) and, per drawn view, ``view_NNNN_render.png`` / ``view_NNNN_gt.png`` /
 ``view_NNNN_depth.png`` with ``depth_NNNN.npy`` (nm along the ray); ``orbit_images.png``
 and ``orbit_depth.png`` (novel views round the full orbit and off the rotation axis,
 NanoNeRF Fig. 9); ``turntable.gif``; ``mesh.ply`` (marching cubes of
-the density, nm) compared with the simulator's true mesh by Chamfer distance and F-score.
+the density, nm) compared with the simulator's true mesh by Chamfer distance and F-score,
+and the held-out renders' first surface (their depth maps in {W}) by its distance to that
+mesh (``visible_surface``).
 """
 
 from __future__ import annotations
