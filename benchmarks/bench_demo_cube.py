@@ -4,9 +4,9 @@
 steps, 320×240 px at 794 nm/px, 20 frames averaged, default noise, texture and control
 errors) and measures Ding's nine edges on its EPI depth. There the cube's 47 µm height is
 below the per-pixel depth noise, so its vertical edges are a draw of that noise. This script
-repeats the demo's cube stages for several seeds and prints, per seed, the signed mean error
-of the lateral and the vertical edges, the fitted ground plane's tilt and the depth RMSE
-against the truth, then their mean and standard deviation.
+repeats the demo's own cube stages (``semrecon.demo.stages``) for several seeds and prints,
+per seed, the signed mean error of the lateral and the vertical edges, the fitted ground
+plane's tilt and the depth RMSE against the truth, then their mean and standard deviation.
 
     flock /tmp/semrecon-cpu.lock python benchmarks/bench_demo_cube.py --seeds 0 1 2 3 4
     SEMRECON_SEGMENT_TRACING=0 python benchmarks/bench_demo_cube.py ...   # plain sphere tracing
@@ -19,48 +19,41 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
+import shutil
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from semrecon.acquire import AcquireConfig, acquire
-from semrecon.core.images import read_image
-from semrecon.demo.config import PRESETS
-from semrecon.epi import EpiConfig, load_linear_series, reconstruct_linear_series, write_run
-from semrecon.metrics.measure import measure_cube
-
-CUBE_EDGE_NM = 47000.0
+from semrecon.demo.config import DemoConfig
+from semrecon.demo.stages import CUBE_ACQUIRED, CUBE_CHECK_FILE, CUBE_EPI, STAGES
+from semrecon.sem.scene import segment_tracing_enabled
 
 
 def run_seed(work: Path, seed: int) -> dict:
-    """The quick demo's cube stages for one seed: acquire (cached), EPI, cube check."""
-    quick = PRESETS["quick"]
-    tracing = "plain" if os.environ.get("SEMRECON_SEGMENT_TRACING", "1") == "0" else "segment"
+    """The quick demo's own cube stages for one seed: acquire (kept), EPI and cube check."""
+    tracing = "segment" if segment_tracing_enabled() else "plain"
     root = work / f"{tracing}_seed{seed}"
+    config = DemoConfig(preset="quick", out=root, seed=seed).resolved()
+    stages = {stage.folder: stage for stage in STAGES}
     start = time.perf_counter()
-    if not (root / "acquisition" / "dataset.json").exists():
-        acquire(AcquireConfig(out=root / "acquisition", series="linear",
-                              count=quick["linear_count"], size=quick["linear_size"],
-                              pixel_size_nm=quick["linear_pixel_size_nm"],
-                              step_um=quick["linear_step_um"], frames=quick["linear_frames"],
-                              seed=seed))
+    if not (root / CUBE_ACQUIRED / stages[CUBE_ACQUIRED].done_file).exists():
+        stages[CUBE_ACQUIRED].run(config, root)
     acquired_s = time.perf_counter() - start
-    series = load_linear_series(root / "acquisition")
-    result = reconstruct_linear_series(series, EpiConfig(method="trace_fit"))
-    write_run(result, root / "epi", overwrite=True)
-    cube = measure_cube(np.load(root / "epi" / "depth_nm.npy"), series.camera,
-                        pose=series.reference_pose, true_edge_nm=CUBE_EDGE_NM,
-                        image=read_image(root / "epi" / "reference.png"))
-    groups = cube.errors["groups"]
-    metrics = json.loads((root / "epi" / "metrics.json").read_text())
+    shutil.rmtree(root / CUBE_EPI, ignore_errors=True)  # the stage renames its folder in
+    stages[CUBE_EPI].run(config, root)
+    check = json.loads((root / CUBE_EPI / CUBE_CHECK_FILE).read_text())
+    if "failed" in check:
+        raise SystemExit(f"bench_demo_cube: seed {seed}: the cube check failed: "
+                         f"{check['failed']}")
+    groups = check["errors"]["groups"]
+    metrics = json.loads((root / CUBE_EPI / "metrics.json").read_text())
     return {"seed": seed, "tracing": tracing, "acquisition_s": acquired_s,
             "lateral_signed_pct": groups["lateral"]["mean_signed_pct"],
             "vertical_signed_pct": groups["vertical"]["mean_signed_pct"],
             "all_mean_pct": groups["all"]["mean_pct"],
-            "ground_tilt_deg": cube.details["ground_tilt_deg"],
+            "ground_tilt_deg": check["details"]["ground_tilt_deg"],
             "depth_rmse_um": metrics["truth"]["depth_rmse_nm"] / 1000.0,
             "predicted_depth_sigma_um": metrics["predicted_depth_sigma_nm"] / 1000.0}
 
