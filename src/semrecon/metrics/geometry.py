@@ -45,10 +45,8 @@ def chamfer_fscore(reconstruction: np.ndarray, truth: np.ndarray, *, tau: float
                              f"{points.shape}.")
     if not tau > 0:
         raise ShapeError(f"the F-score threshold tau must be positive, got {tau!r}.")
-    # Unbalanced trees build fast even on surfaces sampled into near-duplicate points.
-    to_truth, _ = cKDTree(truth, balanced_tree=False, compact_nodes=False).query(reconstruction)
-    to_reconstruction, _ = cKDTree(reconstruction, balanced_tree=False,
-                                   compact_nodes=False).query(truth)
+    to_truth = _nearest_distances(reconstruction, truth)
+    to_reconstruction = _nearest_distances(truth, reconstruction)
     precision = float(np.mean(to_truth < tau))
     recall = float(np.mean(to_reconstruction < tau))
     fscore = 0.0 if precision + recall == 0 else 2 * precision * recall / (precision + recall)
@@ -57,6 +55,13 @@ def chamfer_fscore(reconstruction: np.ndarray, truth: np.ndarray, *, tau: float
     return {"accuracy": accuracy, "completeness": completeness,
             "chamfer": 0.5 * (accuracy + completeness), "precision": precision,
             "recall": recall, "fscore": float(fscore), "tau": float(tau)}
+
+
+def _nearest_distances(points: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Distance from each of ``points`` (N, 3) to the nearest of ``reference`` (M, 3)."""
+    # Unbalanced trees build fast even on surfaces sampled into near-duplicate points.
+    distance, _ = cKDTree(reference, balanced_tree=False, compact_nodes=False).query(points)
+    return distance
 
 
 def crop_mesh_to_box(mesh: trimesh.Trimesh, lower, upper) -> trimesh.Trimesh:
@@ -139,7 +144,7 @@ def surface_point_metrics(points_nm: np.ndarray, truth: trimesh.Trimesh, *, tau_
     mesh = truth.copy()
     mesh.apply_scale(unit_nm / 1000.0)  # → µm
     surface = sample_surface(mesh, samples, seed=seed)
-    distance, _ = cKDTree(surface, balanced_tree=False, compact_nodes=False).query(points)
+    distance = _nearest_distances(points, surface)
     return {"median_um": float(np.median(distance)), "mean_um": float(distance.mean()),
             "p90_um": float(np.percentile(distance, 90)),
             "within_tau": float(np.mean(distance < tau_um)), "tau_um": float(tau_um),
