@@ -34,7 +34,7 @@ from semrecon.core.atomic import atomic_write_json, save_npy_atomic
 from semrecon.core.images import read_image, read_mask
 from semrecon.core.progress import progress
 from semrecon.core.records import Dataset
-from semrecon.geometry import generate_rays, project_points
+from semrecon.geometry import project_points
 from semrecon.mesh.marching import density_to_mesh
 from semrecon.mesh.ply import read_ply, write_ply
 from semrecon.metrics.geometry import mesh_metrics, surface_point_metrics
@@ -44,7 +44,7 @@ from semrecon.nerf.orbit import orbit_views
 from semrecon.nerf.pictures import colour_depth, contact_sheet, panel, write_gif, write_png
 from semrecon.nerf.retrack import image_shift_px
 from semrecon.nerf.run import LoadedRun, load_run
-from semrecon.nerf.scene import crop_uv, load_target
+from semrecon.nerf.scene import crop_uv, frame_rays_nm, load_target
 
 __all__ = ["EvalConfig", "align_anchor", "density_mesh", "evaluate_run", "fill_enclosed_voids",
            "heldout_metrics", "observed_box_nm", "surface_points_nm", "visible_surface"]
@@ -109,10 +109,7 @@ def surface_points_nm(run: LoadedRun, index: int, depth_nm: np.ndarray) -> np.nd
     ``depth_nm`` is :meth:`LoadedRun.render_view`'s depth (H, W of the run's region) along
     the frame's own rays (recorded pose and anchor, eq. 8–9).
     """
-    frame = run.dataset.frames[index]
-    camera = run.dataset.camera
-    uv = crop_uv(camera.width, camera.height, run.config.region)
-    origins, directions = generate_rays(camera, frame.pose, uv, anchor_px=frame.anchor_px)
+    origins, directions = frame_rays_nm(run.dataset, index, region=run.config.region)
     depth = np.asarray(depth_nm, dtype=np.float64).ravel()
     seen = np.isfinite(depth)
     return origins[seen] + depth[seen, None] * directions[seen]

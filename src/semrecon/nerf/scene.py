@@ -26,6 +26,7 @@ __all__ = [
     "SceneBox",
     "crop_uv",
     "frame_rays",
+    "frame_rays_nm",
     "load_silhouette",
     "load_target",
     "load_truth_image",
@@ -188,6 +189,20 @@ class FrameRays:
     shape: tuple[int, int]
 
 
+def frame_rays_nm(dataset: Dataset, index: int, *,
+                  region: tuple[int, int, int, int] | None = None, pose=None,
+                  anchor_px=None) -> tuple[np.ndarray, np.ndarray]:
+    """Ray origins (P, 3; nm, {W}) and unit directions (P, 3) of frame ``index``'s pixels
+    (or of ``region``), row-major: eq. 8–9 on the frame's recorded pose and anchor unless
+    ``pose`` / ``anchor_px`` replace them."""
+    frame = dataset.frames[index]
+    camera = dataset.camera
+    uv = crop_uv(camera.width, camera.height, region)
+    return generate_rays(camera, frame.pose if pose is None else pose, uv,
+                         anchor_px=frame.anchor_px if anchor_px is None
+                         else tuple(float(c) for c in anchor_px))
+
+
 def frame_rays(dataset: Dataset, index: int, box: SceneBox, *,
                region: tuple[int, int, int, int] | None = None,
                pose=None, clip: SceneBox | None = None, anchor_px=None) -> FrameRays:
@@ -196,12 +211,9 @@ def frame_rays(dataset: Dataset, index: int, box: SceneBox, *,
     ``box`` defines the scene units; ``clip`` (default ``box``) where rays start and stop;
     ``anchor_px`` (u₀, v₀) replaces the frame's recorded anchor (eq. 9's principal point).
     """
-    frame = dataset.frames[index]
     camera = dataset.camera
-    uv = crop_uv(camera.width, camera.height, region)
-    origins_nm, directions = generate_rays(camera, frame.pose if pose is None else pose, uv,
-                                           anchor_px=frame.anchor_px if anchor_px is None
-                                           else tuple(float(c) for c in anchor_px))
+    origins_nm, directions = frame_rays_nm(dataset, index, region=region, pose=pose,
+                                           anchor_px=anchor_px)
     clip = box if clip is None else clip
     near, far = ray_box_bounds(origins_nm, directions,
                                np.stack([clip.lower_nm, clip.upper_nm]))
