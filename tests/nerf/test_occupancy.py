@@ -4,7 +4,7 @@ import numpy as np
 import torch
 
 from semrecon.nerf.occupancy import Lattice, OccupancyGrid, carve_visual_hull
-from semrecon.nerf.sampling import march_occupied
+from semrecon.nerf.sampling import march_occupied, march_until_opaque
 from semrecon.nerf.scene import load_silhouette, scene_box_for
 
 from .synthetic import Sphere, make_rotation_dataset
@@ -73,3 +73,46 @@ def test_march_keeps_samples_in_occupied_cells_only():
     assert torch.all((samples.t > 0.75) & (samples.t < 1.25)) and samples.count == 10
     assert torch.all(samples.t[1:] > samples.t[:-1])
     assert torch.allclose(samples.points[:, :2], torch.zeros(10, 2))
+
+
+def test_march_until_opaque_keeps_exactly_the_samples_in_front_of_termination():
+    # A random occupancy and a random density; every ray's samples from march_occupied,
+    # cut where the transmittance falls to the threshold, are what the windowed march
+    # keeps, with the same transmittance — though it lays fewer samples.
+    generator = torch.Generator().manual_seed(3)
+    lattice = Lattice((-1.0, -1.0, -1.0), 0.125, (16, 16, 16))
+    occupied = torch.rand(16, 16, 16, generator=generator) < 0.6
+    grid = OccupancyGrid(lattice, occupied)
+    origins = torch.rand(300, 3, generator=generator) * 2 - 1
+    origins[:, 2] = -1.0
+    directions = torch.nn.functional.normalize(
+        torch.rand(300, 3, generator=generator) - torch.tensor([0.5, 0.5, -1.0]), dim=-1)
+    lengths = torch.full((300,), 2.0)
+
+    def sigma(points):
+        return 5.0 + 1.5 * torch.sin(7 * points).sum(-1)  # positive
+
+    laid = []
+
+    def density(points):
+        laid.append(len(points))
+        return sigma(points), (points * 2,)
+
+    step, termination = 0.03, 1e-2
+    full = march_occupied(origins, directions, lengths, grid, step, jitter=False)
+    optical = sigma(full.points) * step
+    before = torch.zeros_like(optical)
+    for ray in range(300):
+        mine = full.ray == ray
+        before[mine] = torch.cumsum(optical[mine], 0) - optical[mine]
+    expected = torch.exp(-before) > termination
+    samples, values, (payload,), transmittance = march_until_opaque(
+        origins, directions, lengths, grid, step, density, termination, jitter=False,
+        window_steps=5)
+    assert torch.equal(samples.ray, full.ray[expected])
+    assert torch.allclose(samples.t, full.t[expected], atol=1e-6)
+    assert torch.allclose(samples.points, full.points[expected], atol=1e-6)
+    assert torch.allclose(payload, 2 * samples.points)
+    assert torch.allclose(values, sigma(samples.points))
+    assert torch.allclose(transmittance, torch.exp(-before[expected]), rtol=1e-4)
+    assert int(expected.sum()) < full.count and sum(laid) < full.count

@@ -2,15 +2,17 @@
 
 One training step (``GridModel.train_step``):
 
-1. march the batch's rays at half-voxel steps, keeping samples in occupied cells only
-   (:func:`~semrecon.nerf.sampling.march_occupied`; the occupancy starts as the visual hull);
-2. a cheap gradient-free density pass gives every sample's transmittance; samples behind the
-   point where it drops below ``termination`` are dropped (early ray termination);
-3. the surviving samples gather the grid rows they touch, the field and the view head give
+1. march the batch's rays at half-voxel steps, keeping samples in occupied cells only (the
+   occupancy starts as the visual hull), with a cheap gradient-free density look that
+   carries every sample's transmittance along the ray and stops the ray where it drops
+   below ``termination`` (early ray termination,
+   :func:`~semrecon.nerf.sampling.march_until_opaque`: a window of steps at a time, so the
+   samples behind that point are never laid);
+2. the surviving samples gather the grid rows they touch, the field and the view head give
    σ and c, eq. 6–7's quadrature renders the rays, and the loss (L1 or MSE) plus total
    variation over the edges of the sampled cells is differentiated with respect to those
    rows only;
-4. a lazy Adam updates those rows; the view head has its own Adam.
+3. a lazy Adam updates those rows; the view head has its own Adam.
 
 With ``anchor_lr`` > 0 the training views' anchors (u₀, v₀) are learnt too: each view's rays
 move by J's image axes times a per-view shift (px), and the loss's gradient reaches the
@@ -45,7 +47,7 @@ from semrecon.nerf.render import (
     packed_distortion_loss,
     packed_render_weights,
 )
-from semrecon.nerf.sampling import march_occupied
+from semrecon.nerf.sampling import march_until_opaque
 
 __all__ = ["GridModel"]
 
@@ -196,24 +198,25 @@ class GridModel:
     # ----------------------------------------------------------------- rendering
 
     def _march(self, batch: RayBatch, jitter: bool):
-        """Occupied samples, cut by early termination after a gradient-free first look.
+        """Occupied samples in front of each ray's termination point, gradient-free.
 
-        Returns the surviving samples (transmittance still above ``termination``), their
-        corner rows and trilinear weights, and which of them carry enough rendering weight
-        to need an intensity (DVGO's "fast colour threshold": the others contribute less
-        than ``COLOUR_THRESHOLD`` each and are rendered black).
+        Returns the samples whose transmittance is still above ``termination``
+        (:func:`~semrecon.nerf.sampling.march_until_opaque`: the samples behind that point
+        are never laid), their corner rows and trilinear weights, and which of them carry
+        enough rendering weight to need an intensity (DVGO's "fast colour threshold": the
+        others contribute less than ``COLOUR_THRESHOLD`` each and are rendered black).
         """
-        samples = march_occupied(batch.origins, batch.directions, batch.lengths,
-                                 self.occupancy, self.step_length, jitter=jitter,
-                                 generator=self.generator)
-        rows, weights = self.field.corners(samples.points)
-        sigma = self.field.sigma_from_raw(
-            VoxelGridField.interpolate(self.field.density, rows, weights)[:, 0])
-        weight, transmittance = packed_render_weights(sigma, samples.step, samples.ray,
-                                                      samples.rays)
-        alive = transmittance > self.config.termination
-        coloured = weight[alive] > COLOUR_THRESHOLD
-        return samples.select(alive), rows[alive], weights[alive], coloured
+        def density(points):
+            rows, weights = self.field.corners(points)
+            raw = VoxelGridField.interpolate(self.field.density, rows, weights)[:, 0]
+            return self.field.sigma_from_raw(raw), (rows, weights)
+
+        samples, sigma, (rows, weights), transmittance = march_until_opaque(
+            batch.origins, batch.directions, batch.lengths, self.occupancy,
+            self.step_length, density, self.config.termination, jitter=jitter,
+            generator=self.generator)
+        weight = transmittance * -torch.expm1(-sigma * samples.step)
+        return samples, rows, weights, weight > COLOUR_THRESHOLD
 
     def _shade(self, samples, sigma, values, coloured):
         weights, _ = packed_render_weights(sigma, samples.step, samples.ray, samples.rays)

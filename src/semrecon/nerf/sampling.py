@@ -8,20 +8,27 @@
   region and kept only in occupied cells of an
   :class:`~semrecon.nerf.occupancy.OccupancyGrid`. The kept samples are packed (one row per
   sample, sorted by ray), so neither the field nor the rendering sums touch empty space.
+* :func:`march_until_opaque` lays the same samples window by window along the rays and
+  evaluates the density as it goes, so that no sample behind the point where a ray's
+  transmittance falls below the termination threshold is laid or evaluated (early ray
+  termination without a first pass over the whole ray).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 
 from semrecon.nerf.occupancy import OccupancyGrid, occupancy_at_scale
+from semrecon.nerf.render import packed_render_weights
 
 __all__ = [
     "PackedSamples",
     "hierarchical_samples",
     "march_occupied",
+    "march_until_opaque",
     "occupied_spans",
     "stratified_samples",
 ]
@@ -183,3 +190,89 @@ def march_occupied(origins: torch.Tensor, directions: torch.Tensor, lengths: tor
     ray, t, points = _packed_candidates(origins, directions, start, end, step, offset)
     keep = occupancy.query(points)
     return PackedSamples(ray[keep], t[keep], points[keep], step, len(lengths))
+
+
+def march_until_opaque(origins: torch.Tensor, directions: torch.Tensor,
+                       lengths: torch.Tensor, occupancy: OccupancyGrid, step: float,
+                       density: Callable[[torch.Tensor], tuple[torch.Tensor, tuple]],
+                       termination: float, *, jitter: bool,
+                       generator: torch.Generator | None = None, window_steps: int = 32
+                       ) -> tuple[PackedSamples, torch.Tensor, tuple, torch.Tensor]:
+    """:func:`march_occupied`'s samples in front of each ray's termination point only.
+
+    The samples are laid ``window_steps`` steps at a time along every ray still open; the
+    density is evaluated on each window's occupied samples, each sample's transmittance
+    T = exp(−Σ σδ over the samples before it) is carried from window to window, and a ray
+    closes once T ≤ ``termination`` or its occupied stretch ends. The kept samples
+    (T > ``termination``) are exactly those :func:`march_occupied` followed by a
+    transmittance cut would keep, but a ray that meets an opaque surface early costs one
+    window instead of its whole stretch through the occupied region.
+
+    Parameters
+    ----------
+    origins, directions, lengths, occupancy, step, jitter, generator
+        As for :func:`march_occupied`.
+    density : callable
+        ``density(points (P, 3)) -> (sigma (P,), payload)``: σ (1 / scene unit) at the
+        points and a tuple of per-point tensors (first dimension P) to keep with them.
+    termination : float
+        Transmittance below which a ray stops.
+    window_steps : int
+        Steps laid per ray and window.
+
+    Returns
+    -------
+    samples : PackedSamples
+        The kept samples, sorted by ray and then t.
+    sigma : tensor (S,)
+    payload : tuple
+        ``density``'s payload for the kept samples.
+    transmittance : tensor (S,)
+        T in front of each kept sample.
+    """
+    start, end = occupied_spans(origins, directions, lengths, occupancy)
+    if jitter:
+        offset = torch.rand(lengths.shape, generator=generator, device=origins.device,
+                            dtype=origins.dtype)
+    else:
+        offset = torch.full_like(lengths, 0.5)
+    optical = torch.zeros_like(lengths)  # Σ σδ along each ray so far
+    window = window_steps * step
+    kept: list[tuple] = []
+    opened = 0
+    open_rays = (end > start).nonzero().squeeze(1)
+    while len(open_rays):
+        first = start[open_rays] + opened * window
+        last = torch.minimum(first + window, end[open_rays])
+        local, t, points = _packed_candidates(origins[open_rays], directions[open_rays],
+                                              first, last, step, offset[open_rays])
+        inside = occupancy.query(points)
+        ray, t, points = open_rays[local[inside]], t[inside], points[inside]
+        sigma, payload = density(points)
+        _, within = packed_render_weights(sigma, step, ray, len(lengths))
+        transmittance = within * torch.exp(-optical[ray])  # times what earlier windows let through
+        alive = transmittance > termination
+        kept.append((ray[alive], t[alive], points[alive], sigma[alive],
+                     tuple(p[alive] for p in payload), transmittance[alive]))
+        optical.index_add_(0, ray, sigma * step)
+        opened += 1
+        more = (start[open_rays] + opened * window < end[open_rays]) & (
+            torch.exp(-optical[open_rays]) > termination)
+        open_rays = open_rays[more]
+    if not kept:
+        empty = torch.zeros(0, device=origins.device, dtype=origins.dtype)
+        sigma, payload = density(torch.zeros((0, 3), device=origins.device,
+                                             dtype=origins.dtype))
+        return (PackedSamples(torch.zeros(0, dtype=torch.long, device=origins.device),
+                              empty, torch.zeros((0, 3), device=origins.device), step,
+                              len(lengths)), sigma, payload, empty)
+    ray = torch.cat([k[0] for k in kept])
+    order = torch.argsort(ray, stable=True)  # windows come in t order: stable keeps it
+    t = torch.cat([k[1] for k in kept])[order]
+    points = torch.cat([k[2] for k in kept])[order]
+    sigma = torch.cat([k[3] for k in kept])[order]
+    payload = tuple(torch.cat([k[4][i] for k in kept])[order]
+                    for i in range(len(kept[0][4])))
+    transmittance = torch.cat([k[5] for k in kept])[order]
+    return (PackedSamples(ray[order], t, points, step, len(lengths)), sigma, payload,
+            transmittance)
