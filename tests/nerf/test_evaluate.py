@@ -32,3 +32,21 @@ def test_enclosed_voids_are_filled_and_open_ones_kept():
     cup = shell.copy()
     cup[:, 8:13, 8:13][z[:, 8:13, 8:13] >= -2] = 0.0
     assert np.array_equal(fill_enclosed_voids(cup, 1.0), cup)
+
+
+def test_the_mesh_level_follows_a_grid_coarser_than_the_pixels():
+    # σ = ln 2 per pixel of path for NanoNeRF and pixel-sized voxels; per voxel edge for a
+    # coarser grid, whose trilinear surfaces spread over a voxel.
+    from types import SimpleNamespace
+
+    from semrecon.nerf.config import TrainConfig
+    from semrecon.nerf.run import LoadedRun
+
+    def length(**config):
+        run = SimpleNamespace(config=TrainConfig(**config), pixel_scene=0.01)
+        return LoadedRun.surface_length_scene.fget(run)
+
+    assert np.isclose(length(model="grid", voxel_px=4.0), 0.04)
+    assert np.isclose(length(model="grid", voxel_px=1.0), 0.01)
+    assert np.isclose(length(model="grid", voxel_px=0.5), 0.01)
+    assert np.isclose(length(model="nanonerf", voxel_px=4.0), 0.01)

@@ -195,10 +195,13 @@ def density_mesh(run: LoadedRun, *, voxel_px: float = 1.0, chunk: int = 1 << 17
                  ) -> trimesh.Trimesh:
     """Marching cubes of the learned density over the run's clip box, vertices in nm.
 
-    The level is σ = ln 2 per pixel of path: where one pixel's length of the field is half
-    opaque. Voids that the solid encloses entirely are filled first: no ray can reach them,
-    so their density is not a measurement (the grid model prunes such hidden cells, which
-    would otherwise leave an inner surface in every thick specimen).
+    The level is σ = ln 2 per :attr:`~semrecon.nerf.run.LoadedRun.surface_length_scene`:
+    where one pixel's length of the field is half opaque, or one voxel's for a grid coarser
+    than the pixels (its surfaces cannot be sharper than a voxel, so a per-pixel level
+    would miss them where they are thin). Voids that the solid encloses entirely are filled
+    first: no ray can reach them, so their density is not a measurement (the grid model
+    prunes such hidden cells, which would otherwise leave an inner surface in every thick
+    specimen).
     """
     clip = run.clip
     lower = run.box.to_scene(clip.lower_nm[None])[0]
@@ -212,7 +215,7 @@ def density_mesh(run: LoadedRun, *, voxel_px: float = 1.0, chunk: int = 1 << 17
     for start in range(0, len(grid), chunk):
         values.append(run.model.density(grid[start:start + chunk].to(run.device)).cpu())
     volume = torch.cat(values).reshape(*counts).numpy()
-    level = math.log(2.0) / run.pixel_scene
+    level = math.log(2.0) / run.surface_length_scene
     volume = fill_enclosed_voids(volume, level)
     mesh = density_to_mesh(volume, level, origin=lower, spacing=spacing)
     if len(mesh.faces):

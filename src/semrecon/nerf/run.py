@@ -52,6 +52,14 @@ class LoadedRun:
     def pixel_scene(self) -> float:
         return pixel_size_nm(self.dataset) / self.box.scale_nm
 
+    @property
+    def surface_length_scene(self) -> float:
+        """The shortest path (scene units) over which the field can turn from empty to
+        opaque: one pixel, or the grid model's finest voxel edge where that is coarser
+        (trilinear interpolation spreads a surface over at least one voxel)."""
+        voxel_px = self.config.voxel_px if self.config.model == "grid" else 1.0
+        return max(voxel_px, 1.0) * self.pixel_scene
+
     def render_view(self, index: int, pose: Pose | None = None, *,
                     anchor_px=None) -> dict[str, np.ndarray]:
         """Intensity, opacity and depth (nm along the ray, NaN where opacity < 0.5) images.
