@@ -28,28 +28,37 @@ texture, control errors — are kept; 20 fast-scan frames averaged per image)::
     semrecon acquire --specimen nanotube --series rotation --step-deg 1 --frames 20 \
         --size 640x480 --tracking-refine translation --template-half-px 40 \
         --anchor-on-axis --out runs/acq_nanotube360
-    semrecon preprocess runs/acq_nanotube360 --out runs/acq_nanotube360_crop \
-        --crop 170 90 300 300 --denoise none --segment none --no-null-background --no-track
-    semrecon preprocess runs/acq_nanotube360_crop --out runs/nerf_nanotube300 --no-track
+    semrecon preprocess runs/acq_nanotube360 --out runs/nerf_nanotube640 --no-track  # 21 min
 
 ``--no-track`` keeps the anchors the acquisition's tracker measured (0.35 px RMS against the
 truth on the cantilever); re-tracking them in the denoised frames with the default template
-refinement drifted to 4.4 px RMS. The nanotube's 300×300 rendered region (the paper's) is
-cropped round the anchor before the NLM (which is local, so only the crop's border differs
-from denoising the full frame, at a third of the cost). The nanotube turns about its own
-axis, so its anchor (on the axis, at the fracture) is tracked with ``--anchor-on-axis``:
-the row from the silhouette's midline, the column from an 81×81 px template during the
-calibration and from the outline's free end after it (see
-:mod:`semrecon.tracking.silhouette_axis`); the corner tracker of the cantilever would
-follow the outline's corner, which is no material point. Measured on this series: row
-0.20 px RMS, column 1.38 px RMS (max 3.1 px) against the truth — the end's orbit is
-predicted from its rows as a fixed point's, but the end's support point slides round the
-rim as the view turns (see docs/nerf.md) — so the grid cases run with ``:retrack``.
+refinement drifted to 4.4 px RMS. The nanotube turns about its own axis, so its anchor (on
+the axis, at the fracture) is tracked with ``--anchor-on-axis``: the row from the
+silhouette's midline, the column from an 81×81 px template during the calibration and from
+the outline's free end after it (see :mod:`semrecon.tracking.silhouette_axis`); the corner
+tracker of the cantilever would follow the outline's corner, which is no material point.
+
+The nanotube is trained on the whole 640×480 frames and scored on the paper's 300×300
+rendered region (``--nanotube-region``, default 170,90,300,300: the region round the tracked
+anchor that the paper renders). Trained on that crop alone, the field had no limb of the
+60 µm tube against the background in any view (the region is 59.8 µm high at 199.4 nm/px),
+so nothing fixed the body's radius: its rendered surface lay 3.47 µm (median) from the true
+one, against 0.82 µm trained on whole frames, and it scored 24.57 against 27.24 dB on the
+same ten held-out views (docs/nerf.md). The held-out probe that times "PSNR 28" then covers
+whole frames.
 
 Then one case at a time, merging into one JSON (the table printed covers every case in it)::
 
     flock /tmp/semrecon-cpu.lock python benchmarks/bench_nerf.py --json runs/bench_nerf.json \\
         --case cantilever:grid:mse
+    flock /tmp/semrecon-cpu.lock python benchmarks/bench_nerf.py --json runs/bench_nerf.json \\
+        --case nanotube:grid:mse --case nanotube:nanonerf:mse --case nanotube:grid:l1 \\
+        --voxel-px 3 --init-alpha 0.999
+
+(``--voxel-px 3``: the tube's grid at 3 px voxels, stages of 12, 6 and 3 px, makes 2137
+iterations in 10 minutes where 2 px voxels made 1226, and scores higher on held-out views;
+``--init-alpha 0.999`` starts the first surface on the hull. docs/nerf.md has the
+comparison.)
 
 Without ``--case`` every case runs in this one process, one after the other.
 
@@ -65,6 +74,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import os
 import time
@@ -84,7 +94,9 @@ TARGETS = {"cantilever": {"psnr": 33.0, "ssim": 0.98}, "nanotube": {"psnr": 29.0
 PAPER = {"cantilever": {"psnr": 32.82, "ssim": 0.9788, "mse": 6.733e-4},
          "nanotube": {"psnr": 28.13, "ssim": 0.9167, "mse": 0.0017}}
 POLLEN_CASE = "pollen"
-DATA = {"cantilever": Path("runs/nerf_cantilever300"), "nanotube": Path("runs/nerf_nanotube300")}
+DATA = {"cantilever": Path("runs/nerf_cantilever300"), "nanotube": Path("runs/nerf_nanotube640")}
+#: The paper's 300×300 rendered region of the nanotube's 640×480 frames (U0, V0, W, H), px.
+NANOTUBE_REGION = "170,90,300,300"
 
 
 def _reset_peak_memory() -> None:
@@ -184,7 +196,7 @@ def anchor_errors(data: Path, run_dir: Path) -> dict | None:
 def run_case(case: str, args, previous: dict | None = None) -> dict:
     import torch
 
-    from semrecon.nerf.config import EvalConfig, TrainConfig
+    from semrecon.nerf.config import EvalConfig, TrainConfig, parse_region
     from semrecon.nerf.evaluate import evaluate_run
     from semrecon.nerf.train import TrainResult, train_run
 
@@ -233,10 +245,12 @@ def run_case(case: str, args, previous: dict | None = None) -> dict:
     # NanoNeRF renders 192 MLP samples per pixel: minutes per 300x300 view on 2 cores, so it
     # is scored on fewer views, without orbits, and meshed on a coarser lattice.
     fast = model == "grid"
+    region = parse_region(args.nanotube_region) if scene == "nanotube" else None
     eval_config = EvalConfig(max_views=args.views if fast else args.nerf_views,
                              pictures=6 if fast else args.nerf_views,
                              orbit=24 if fast else 0, mesh=True,
-                             mesh_voxel_px=1.0 if fast else 8.0, tau_um=args.tau_um)
+                             mesh_voxel_px=1.0 if fast else 8.0, tau_um=args.tau_um,
+                             region=region)
     started = time.perf_counter()
     metrics = evaluate_run(run_dir, eval_config)
     eval_wall = time.perf_counter() - started
@@ -251,6 +265,7 @@ def run_case(case: str, args, previous: dict | None = None) -> dict:
         "peak_memory_mb": max(filter(None, [train_peak, _peak_memory_mb()]), default=None),
         "peak_memory_note": "VmHWM over training and evaluation (training only if --eval-only "
                             "re-scored it)",
+        "scored_region": list(region) if region else None,
         "heldout_views_scored": metrics["views_scored"],
         "heldout_frames": [v["frame"] for v in metrics["views"]],
         "psnr": metrics["psnr"], "ssim": metrics["ssim"], "mse": metrics["mse"],
@@ -269,7 +284,7 @@ def run_case(case: str, args, previous: dict | None = None) -> dict:
 def remeasure_geometry(case: str, args, previous: dict) -> dict:
     """Only the mesh of a finished case again (``--geometry-only``): Chamfer and F-score
     after a change to the meshing; everything else of the stored figures is kept."""
-    from semrecon.nerf.config import EvalConfig
+    from semrecon.nerf.config import EvalConfig, parse_region
     from semrecon.nerf.evaluate import _geometry
     from semrecon.nerf.run import load_run
 
@@ -277,6 +292,9 @@ def remeasure_geometry(case: str, args, previous: dict) -> dict:
     run = load_run(args.work / case.replace(":", "_"))
     fast = entry["model"] == "grid"
     config = EvalConfig(mesh_voxel_px=1.0 if fast else 8.0, tau_um=args.tau_um)
+    if entry["scene"] == "nanotube":  # the mesh is cropped to the scored region's box
+        run.config = dataclasses.replace(run.config,
+                                         region=parse_region(args.nanotube_region))
     out = run.root / "eval"
     started = time.perf_counter()
     geometry = _geometry(run, config, out) or {}
@@ -471,6 +489,9 @@ def main() -> None:
     parser.add_argument("--psnr-goal", type=float, default=28.0)
     parser.add_argument("--cantilever", type=Path, default=DATA["cantilever"])
     parser.add_argument("--nanotube", type=Path, default=DATA["nanotube"])
+    parser.add_argument("--nanotube-region", default=NANOTUBE_REGION, metavar="U0,V0,W,H",
+                        help="pixel region of the nanotube's frames that is scored (default "
+                             "the paper's 300x300, %(default)s)")
     parser.add_argument("--work", type=Path, default=Path("runs/bench_nerf"),
                         help="where the runs are written")
     parser.add_argument("--pollen", type=Path, default=Path("runs/pollen-reg1200"),
