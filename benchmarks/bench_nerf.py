@@ -56,7 +56,8 @@ Then one case at a time, merging into one JSON (the table printed covers every c
         --voxel-px 3 --init-alpha 0.999
 
 (``--voxel-px 3``: the tube's grid at 3 px voxels, stages of 12, 6 and 3 px, makes 2137
-iterations in 10 minutes where 2 px voxels made 1226, and scores higher on held-out views;
+iterations in 10 minutes where 2 px voxels made 1226 (before ``march_until_opaque``), and
+scores higher on held-out views;
 ``--init-alpha 0.999`` starts the first surface on the hull. docs/nerf.md has the
 comparison.)
 

@@ -159,6 +159,18 @@ def occupied_spans(origins: torch.Tensor, directions: torch.Tensor, lengths: tor
     return start, end
 
 
+def _spans_and_offsets(origins, directions, lengths, occupancy, jitter, generator):
+    """Each ray's occupied stretch (:func:`occupied_spans`) and its samples' offset within a
+    step: uniform random with ``jitter`` (training), the step's middle otherwise."""
+    start, end = occupied_spans(origins, directions, lengths, occupancy)
+    if jitter:
+        offset = torch.rand(lengths.shape, generator=generator, device=origins.device,
+                            dtype=origins.dtype)
+    else:
+        offset = torch.full_like(lengths, 0.5)
+    return start, end, offset
+
+
 def march_occupied(origins: torch.Tensor, directions: torch.Tensor, lengths: torch.Tensor,
                    occupancy: OccupancyGrid, step: float, *, jitter: bool,
                    generator: torch.Generator | None = None) -> PackedSamples:
@@ -181,12 +193,8 @@ def march_occupied(origins: torch.Tensor, directions: torch.Tensor, lengths: tor
         Shift each ray's samples by a uniform random fraction of a step (training), so the
         quadrature sees the whole interval over many iterations.
     """
-    start, end = occupied_spans(origins, directions, lengths, occupancy)
-    if jitter:
-        offset = torch.rand(lengths.shape, generator=generator, device=origins.device,
-                            dtype=origins.dtype)
-    else:
-        offset = torch.full_like(lengths, 0.5)
+    start, end, offset = _spans_and_offsets(origins, directions, lengths, occupancy,
+                                            jitter, generator)
     ray, t, points = _packed_candidates(origins, directions, start, end, step, offset)
     keep = occupancy.query(points)
     return PackedSamples(ray[keep], t[keep], points[keep], step, len(lengths))
@@ -230,12 +238,8 @@ def march_until_opaque(origins: torch.Tensor, directions: torch.Tensor,
     transmittance : tensor (S,)
         T in front of each kept sample.
     """
-    start, end = occupied_spans(origins, directions, lengths, occupancy)
-    if jitter:
-        offset = torch.rand(lengths.shape, generator=generator, device=origins.device,
-                            dtype=origins.dtype)
-    else:
-        offset = torch.full_like(lengths, 0.5)
+    start, end, offset = _spans_and_offsets(origins, directions, lengths, occupancy,
+                                            jitter, generator)
     optical = torch.zeros_like(lengths)  # Σ σδ along each ray so far
     window = window_steps * step
     kept: list[tuple] = []
