@@ -286,7 +286,7 @@ def remeasure_geometry(case: str, args, previous: dict) -> dict:
     """Only the mesh of a finished case again (``--geometry-only``): Chamfer and F-score
     after a change to the meshing; everything else of the stored figures is kept."""
     from semrecon.nerf.config import EvalConfig, parse_region
-    from semrecon.nerf.evaluate import _geometry
+    from semrecon.nerf.evaluate import _geometry, _truth_mesh_nm
     from semrecon.nerf.run import load_run
 
     entry = dict(previous[case])
@@ -298,7 +298,7 @@ def remeasure_geometry(case: str, args, previous: dict) -> dict:
                                          region=parse_region(args.nanotube_region))
     out = run.root / "eval"
     started = time.perf_counter()
-    geometry = _geometry(run, config, out) or {}
+    geometry = _geometry(run, config, out, _truth_mesh_nm(run.dataset)) or {}
     metrics_path = out / "metrics.json"
     if metrics_path.is_file():
         metrics = json.loads(metrics_path.read_text())

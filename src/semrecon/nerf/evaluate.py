@@ -273,14 +273,17 @@ def _orbit(run: LoadedRun, config: EvalConfig, out: Path) -> dict:
             "files": ["orbit_images.png", "orbit_depth.png", "turntable.gif"]}
 
 
-def _truth_mesh_nm(dataset: Dataset) -> trimesh.Trimesh:
-    """The simulator's true mesh of the dataset, vertices in nm."""
+def _truth_mesh_nm(dataset: Dataset) -> trimesh.Trimesh | None:
+    """The simulator's true mesh of the dataset, vertices in nm (None if it has none)."""
+    if dataset.truth_mesh is None:
+        return None
     truth = read_ply(dataset.path_of(dataset.truth_mesh))
     scale = 1000.0 if (truth.units or "nm") in ("um", "µm") else 1.0
     return trimesh.Trimesh(truth.vertices * scale, truth.faces, process=False)
 
 
-def _geometry(run: LoadedRun, config: EvalConfig, out: Path) -> dict | None:
+def _geometry(run: LoadedRun, config: EvalConfig, out: Path,
+              truth_mesh: trimesh.Trimesh | None) -> dict | None:
     mesh = density_mesh(run, voxel_px=config.mesh_voxel_px)
     if len(mesh.faces) == 0:
         return {"error": "the density never reaches the surface level; no mesh"}
@@ -289,10 +292,8 @@ def _geometry(run: LoadedRun, config: EvalConfig, out: Path) -> dict | None:
                         "sigma = ln2 per pixel",))
     result: dict = {"mesh": "mesh.ply", "vertices": len(mesh.vertices),
                     "triangles": len(mesh.faces)}
-    dataset = run.dataset
-    if dataset.truth_mesh is None:
+    if truth_mesh is None:
         return result
-    truth_mesh = _truth_mesh_nm(dataset)
     lower, upper = observed_box_nm(run)
     metrics = mesh_metrics(mesh, truth_mesh, tau_um=config.tau_um, box_nm=(lower, upper))
     result.update(metrics)
@@ -302,17 +303,17 @@ def _geometry(run: LoadedRun, config: EvalConfig, out: Path) -> dict | None:
     return result
 
 
-def visible_surface(run: LoadedRun, points_nm: list[np.ndarray], config: EvalConfig
-                    ) -> dict | None:
+def visible_surface(points_nm: list[np.ndarray], truth_mesh: trimesh.Trimesh | None,
+                    config: EvalConfig) -> dict | None:
     """The held-out renders' first surface (depth where opacity ≥ 0.5) against the true
-    mesh: what the images constrain, unlike the density mesh's inside (simulated data)."""
-    dataset = run.dataset
-    if dataset.truth_mesh is None or not points_nm:
+    mesh (nm): what the images constrain, unlike the density mesh's inside (simulated
+    data; None without a true mesh)."""
+    if truth_mesh is None or not points_nm:
         return None
     points = np.concatenate(points_nm)
     if len(points) == 0:
         return {"error": "no held-out render reaches opacity 0.5 anywhere"}
-    result = surface_point_metrics(points, _truth_mesh_nm(dataset), tau_um=config.tau_um)
+    result = surface_point_metrics(points, truth_mesh, tau_um=config.tau_um)
     result["note"] = ("distance from each held-out view's rendered depth (where its opacity "
                       "≥ 0.5, recorded pose and anchor) to the true surface; one-sided")
     return result
@@ -362,8 +363,9 @@ def evaluate_run(run_dir: str | os.PathLike, config: EvalConfig | None = None, *
     if config.orbit > 0:
         metrics["orbit"] = _orbit(run, config, out)
     if config.mesh:
-        metrics["geometry"] = _geometry(run, config, out)
-        visible = visible_surface(run, surface, config)
+        truth_mesh = _truth_mesh_nm(run.dataset)  # read once: both comparisons use it
+        metrics["geometry"] = _geometry(run, config, out, truth_mesh)
+        visible = visible_surface(surface, truth_mesh, config)
         if visible is not None:
             metrics["visible_surface"] = visible
     metrics["eval_seconds"] = time.perf_counter() - started
