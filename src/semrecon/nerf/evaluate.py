@@ -289,7 +289,7 @@ def _geometry(run: LoadedRun, config: EvalConfig, out: Path,
         return {"error": "the density never reaches the surface level; no mesh"}
     write_ply(out / "mesh.ply", mesh.vertices, mesh.faces, units="nm",
               comments=(f"semrecon radiance field ({run.config.model}), marching cubes at "
-                        "sigma = ln2 per pixel",))
+                        f"sigma = ln2 per {run.surface_length_scene / run.pixel_scene:g} px",))
     result: dict = {"mesh": "mesh.ply", "vertices": len(mesh.vertices),
                     "triangles": len(mesh.faces)}
     if truth_mesh is None:
