@@ -260,8 +260,7 @@ def march_until_opaque(origins: torch.Tensor, directions: torch.Tensor,
                      tuple(p[alive] for p in payload), transmittance[alive]))
         optical.index_add_(0, ray, sigma * step)
         opened += 1
-        more = (start[open_rays] + opened * window < end[open_rays]) & (
-            torch.exp(-optical[open_rays]) > termination)
+        more = (last < end[open_rays]) & (torch.exp(-optical[open_rays]) > termination)
         open_rays = open_rays[more]
     if not kept:
         empty = torch.zeros(0, device=origins.device, dtype=origins.dtype)
