@@ -129,6 +129,52 @@ def test_a_gap_in_the_outline_does_not_lose_the_specimen():
     assert mask_iou(segment_foreground(image), truth) >= 0.95
 
 
+def _body_with_a_saturated_band(ramp_px=16, seed=0):
+    """A grey body (rows 10–59, from column 24 out of the right border) above a band at the
+    clip level (rows 60–71) whose left end fades out over ``ramp_px`` px, so no edge closes
+    it there: the frame-285 case of the nanotube, where the fill stopped at the band's inner
+    edge. True mask: the body and the band where it is at least half bright."""
+    v, u = np.mgrid[:96, :96]
+    body = (u >= 24) & (v >= 10) & (v < 60)
+    image = np.where(body, 0.45 + 0.05 * np.sin(u / 5.0) * np.cos(v / 7.0), 0.02)
+    band = (v >= 60) & (v < 72) & (u >= 24 - ramp_px)
+    level = np.clip((u - (24 - ramp_px)) / ramp_px, 0.0, 1.0)
+    image = np.where(band, 0.02 + 0.98 * level, image)
+    image = ndimage.gaussian_filter(image, 0.8)
+    image = image + np.random.default_rng(seed).normal(0, 0.003, image.shape)
+    truth, flat = body | (band & (level >= 0.5)), band & (level >= 1)
+    return np.clip(image, 0, 1).astype(np.float32), truth, flat
+
+
+def test_a_saturated_band_outside_the_filled_outline_is_kept():
+    # Before _grow_into_bright: IoU 0.827, 20 % of the flat band kept (the fill's inner
+    # edge); with it IoU 0.987 and all of it.
+    image, truth, flat = _body_with_a_saturated_band()
+    mask = segment_foreground(image)
+    assert mask[flat].all()
+    assert mask_iou(mask, truth) >= 0.97
+
+
+def test_growing_into_bright_pixels_adds_bands_not_rims():
+    from semrecon.preprocess.segment import _grow_into_bright
+
+    smoothed = np.full((40, 40), 0.02)
+    smoothed[5:20, 5:35] = 0.5  # the mask's body
+    smoothed[20:30, 5:35] = 1.0  # a 10 px band the mask missed
+    smoothed[5:20, 35] = 1.0  # a 1 px rim (the blur past an edge)
+    mask = np.zeros((40, 40), bool)
+    mask[5:20, 5:35] = True
+    grown = _grow_into_bright(mask, smoothed, 0.02)
+    assert grown[mask].all() and not grown[:, 35].any()
+    # All of the band but a few pixels at its four corners, which the opening's disk misses
+    # (the boundary refinement re-thresholds there later).
+    missed = np.argwhere(~grown[20:30, 5:35])
+    assert len(missed) <= 12
+    assert np.all((np.minimum(missed[:, 0], 9 - missed[:, 0]) <= 1)
+                  & (np.minimum(missed[:, 1], 29 - missed[:, 1]) <= 1))
+    assert grown.sum() == mask.sum() + 10 * 30 - len(missed)
+
+
 def test_border_pieces_close_as_a_whole():
     from semrecon.preprocess.segment import _close_along_border
 

@@ -7,13 +7,15 @@ background region is then manually removed", and the background grey values are 
 
 :func:`segment_foreground` with ``method="canny"`` is that step: Canny edges (thresholds
 set from the measured noise level) → morphological closing → hole filling → the largest
-connected components. Three additions a faithful version needs in practice:
+connected components. Four additions a faithful version needs in practice:
 
 * Contours that leave the image (a cantilever chip beyond the frame) are closed along the
   image border, so hole filling works: each side is cut where edges reach it and a piece
   between cuts is closed when most of it is brighter than the background.
 * Against a vacuum, a bright region that the edges outline but the fill mostly missed (a gap
-  in the outline let it leak out) is kept (:func:`_leaked_regions`).
+  in the outline let it leak out) is kept (:func:`_leaked_regions`), and so is a bright
+  band that touches the mask outside the filled outline (a saturated limb between two
+  edges whose outer one broke; :func:`_grow_into_bright`).
 * ``refine_boundary=True`` (default) moves the boundary from the Canny edge pixels to the
   local half maximum between the background and the nearby peak (a ±2 px band), which
   removes the ≈1 px bias of taking edge pixels (or the blurred bright rim) as the boundary;
@@ -120,6 +122,11 @@ def _close_along_border(edges: np.ndarray, bright: np.ndarray) -> np.ndarray:
     return closed
 
 
+def _background_level(smoothed: np.ndarray, otsu_level: float) -> float:
+    """The background's grey level: the median of the population below Otsu's level."""
+    return float(np.median(smoothed[smoothed <= otsu_level]))
+
+
 def _above_background(smoothed: np.ndarray, otsu_level: float) -> float:
     """A grey level clearly above the dark background (for closing contours at the border).
 
@@ -128,7 +135,7 @@ def _above_background(smoothed: np.ndarray, otsu_level: float) -> float:
     σ or a tenth of the range up to the brightest pixels, whichever is larger.
     """
     dark = smoothed[smoothed <= otsu_level]
-    background = float(np.median(dark))
+    background = _background_level(smoothed, otsu_level)
     spread = 1.4826 * float(np.median(np.abs(dark - background)))
     top = float(np.percentile(smoothed, 99.5))
     return min(otsu_level, background + max(6.0 * spread, 0.1 * (top - background)))
@@ -161,6 +168,30 @@ def _leaked_regions(bright: np.ndarray, edges: np.ndarray, filled: np.ndarray) -
     chosen = index[(followed >= OUTLINED_SHARE * np.maximum(outline, 1))
                    & (covered < LEAKED_SHARE)]
     return np.isin(labels, chosen)
+
+
+#: Half the least width (px) of a bright band that :func:`_grow_into_bright` adds.
+BAND_MIN_HALF_PX = 2
+
+
+def _grow_into_bright(mask: np.ndarray, smoothed: np.ndarray, background: float) -> np.ndarray:
+    """Add the clearly bright pixels that touch the mask (against a vacuum).
+
+    A band that is flat at the detector's clip level between two edges (the nanotube's
+    saturated lower limb seen edge-on) is outlined only on its inner side when its outer
+    edge breaks: the fill stops at the inner edge and the band is lost, and
+    :func:`_leaked_regions` does not see it because the bright component it belongs to is
+    mostly covered. Pixels at least half-way from the background to the mask's median grey
+    level that connect to the mask through such pixels are specimen; the beam blur carries
+    that level a pixel or two past an edge, so only bands at least
+    ``2·BAND_MIN_HALF_PX + 1`` px wide are added.
+    """
+    if not mask.any():
+        return mask
+    level = background + 0.5 * (float(np.median(smoothed[mask])) - background)
+    grown = ndimage.binary_propagation(mask, mask=mask | (smoothed > level))
+    # Only bands: the 1–2 px the smoothing spreads a bright rim past its edge stay out.
+    return mask | ndimage.binary_opening(grown & ~mask, morphology.disk(BAND_MIN_HALF_PX))
 
 
 def _keep_components(mask: np.ndarray, keep: int, min_fraction: float) -> np.ndarray:
@@ -310,6 +341,8 @@ def segment_foreground(
             mask |= _leaked_regions(ndimage.binary_fill_holes(bright), edges, mask)
         # Lone edge curves (texture, noise) are not regions: open them away.
         mask = ndimage.binary_opening(mask, morphology.disk(max(closing_radius_px, 1)))
+        if region is None:
+            mask = _grow_into_bright(mask, smoothed, _background_level(smoothed, level))
     else:
         mask = ndimage.binary_fill_holes(smoothed > level)
     if region is not None:
