@@ -122,23 +122,21 @@ def _close_along_border(edges: np.ndarray, bright: np.ndarray) -> np.ndarray:
     return closed
 
 
-def _background_level(smoothed: np.ndarray, otsu_level: float) -> float:
-    """The background's grey level: the median of the population below Otsu's level."""
-    return float(np.median(smoothed[smoothed <= otsu_level]))
-
-
-def _above_background(smoothed: np.ndarray, otsu_level: float) -> float:
-    """A grey level clearly above the dark background (for closing contours at the border).
+def _above_background(smoothed: np.ndarray, otsu_level: float) -> tuple[float, float]:
+    """The dark background's grey level, and a level clearly above it (for closing
+    contours at the border).
 
     Otsu's level can fall between two specimen faces (a bright and a grey one); the
-    background itself is the population below it: its median plus a margin of six noise
-    σ or a tenth of the range up to the brightest pixels, whichever is larger.
+    background itself is the population below it: its median, and above it that median
+    plus a margin of six noise σ or a tenth of the range up to the brightest pixels,
+    whichever is larger.
     """
     dark = smoothed[smoothed <= otsu_level]
-    background = _background_level(smoothed, otsu_level)
+    background = float(np.median(dark))
     spread = 1.4826 * float(np.median(np.abs(dark - background)))
     top = float(np.percentile(smoothed, 99.5))
-    return min(otsu_level, background + max(6.0 * spread, 0.1 * (top - background)))
+    return background, min(otsu_level,
+                           background + max(6.0 * spread, 0.1 * (top - background)))
 
 
 #: Share of a bright region's outline that edges must follow for it to count as outlined,
@@ -323,7 +321,8 @@ def segment_foreground(
         low = max(low, LOW_TO_HIGH * high)
         edges = feature.canny(image.astype(np.float64), sigma=sigma_px, low_threshold=low,
                               high_threshold=high)
-        bright = smoothed > _above_background(smoothed, level)
+        background, above = _above_background(smoothed, level)
+        bright = smoothed > above
         edges = _close_along_border(edges, bright)
         if region is not None:
             region = np.asarray(region, dtype=bool)
@@ -342,7 +341,7 @@ def segment_foreground(
         # Lone edge curves (texture, noise) are not regions: open them away.
         mask = ndimage.binary_opening(mask, morphology.disk(max(closing_radius_px, 1)))
         if region is None:
-            mask = _grow_into_bright(mask, smoothed, _background_level(smoothed, level))
+            mask = _grow_into_bright(mask, smoothed, background)
     else:
         mask = ndimage.binary_fill_holes(smoothed > level)
     if region is not None:
