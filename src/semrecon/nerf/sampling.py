@@ -264,18 +264,14 @@ def march_until_opaque(origins: torch.Tensor, directions: torch.Tensor,
         open_rays = open_rays[more]
     if not kept:
         empty = torch.zeros(0, device=origins.device, dtype=origins.dtype)
-        sigma, payload = density(torch.zeros((0, 3), device=origins.device,
-                                             dtype=origins.dtype))
+        no_points = torch.zeros((0, 3), device=origins.device, dtype=origins.dtype)
+        sigma, payload = density(no_points)
         return (PackedSamples(torch.zeros(0, dtype=torch.long, device=origins.device),
-                              empty, torch.zeros((0, 3), device=origins.device), step,
-                              len(lengths)), sigma, payload, empty)
-    ray = torch.cat([k[0] for k in kept])
+                              empty, no_points, step, len(lengths)), sigma, payload, empty)
+    rays, ts, points, sigmas, payloads, transmittances = zip(*kept, strict=True)
+    ray = torch.cat(rays)
     order = torch.argsort(ray, stable=True)  # windows come in t order: stable keeps it
-    t = torch.cat([k[1] for k in kept])[order]
-    points = torch.cat([k[2] for k in kept])[order]
-    sigma = torch.cat([k[3] for k in kept])[order]
-    payload = tuple(torch.cat([k[4][i] for k in kept])[order]
-                    for i in range(len(kept[0][4])))
-    transmittance = torch.cat([k[5] for k in kept])[order]
-    return (PackedSamples(ray[order], t, points, step, len(lengths)), sigma, payload,
-            transmittance)
+    payload = tuple(torch.cat(parts)[order] for parts in zip(*payloads, strict=True))
+    return (PackedSamples(ray[order], torch.cat(ts)[order], torch.cat(points)[order], step,
+                          len(lengths)),
+            torch.cat(sigmas)[order], payload, torch.cat(transmittances)[order])
