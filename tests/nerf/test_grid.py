@@ -111,3 +111,22 @@ def test_hidden_cells_are_those_no_ray_reaches_above_the_termination():
     expected[8:12, 8:12, 8:12] = True
     assert torch.equal(hidden, expected)
     assert not field.hidden_cells(1e-3, max_depth_cells=7).any()  # k = 8 is needed
+
+
+def test_cell_total_variation_is_the_mean_squared_difference_over_the_twelve_edges():
+    from semrecon.nerf.grid_model import _cell_total_variation
+
+    generator = torch.Generator().manual_seed(3)
+    table = torch.randn(50, 4, generator=generator, dtype=torch.float64, requires_grad=True)
+    cells = torch.randint(50, (7, 8), generator=generator)
+    # The plain definition: corners a < b (C order of the (x, y, z) bits) one bit apart.
+    edges = [(a, b) for a in range(8) for b in range(8)
+             if a < b and bin(a ^ b).count("1") == 1]
+    assert len(edges) == 12
+    plain = torch.stack([(table[cells[:, a]] - table[cells[:, b]]).square()
+                         for a, b in edges]).mean()
+    fast = _cell_total_variation(table, cells)
+    assert torch.allclose(fast, plain, rtol=1e-12)
+    (grad_plain,) = torch.autograd.grad(plain, table)
+    (grad_fast,) = torch.autograd.grad(fast, table)
+    assert torch.allclose(grad_fast, grad_plain, rtol=1e-10, atol=1e-14)

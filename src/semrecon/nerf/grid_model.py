@@ -51,9 +51,6 @@ from semrecon.nerf.sampling import march_until_opaque
 
 __all__ = ["GridModel"]
 
-#: The 12 edges of a cell as pairs of corner numbers (corners in C order of (x, y, z) bits).
-_EDGES = torch.tensor([(a, b) for a in range(8) for b in range(8)
-                       if a < b and bin(a ^ b).count("1") == 1])
 #: How many sampled cells a step regularises with total variation.
 TV_CELLS = 8192
 #: Samples whose rendering weight is below this get no intensity (DVGO's fast_color_thres).
@@ -218,9 +215,10 @@ class GridModel:
         weight = transmittance * -torch.expm1(-sigma * samples.step)
         return samples, rows, weights, weight > COLOUR_THRESHOLD
 
-    def _shade(self, samples, sigma, values, coloured):
+    def _shade(self, samples, sigma, values, lit):
+        """Render the samples; ``values``: the intensity of the samples ``lit`` (indices)."""
         weights, _ = packed_render_weights(sigma, samples.step, samples.ray, samples.rays)
-        full = torch.zeros_like(sigma).index_put((coloured.nonzero().squeeze(1),), values)
+        full = torch.zeros_like(sigma).index_put((lit,), values)
         result = packed_composite(weights, full, samples.t, samples.ray, samples.rays)
         result["weights"] = weights
         return result
@@ -249,9 +247,11 @@ class GridModel:
         features = self.field.features.index_select(0, unique).requires_grad_()
         raw = VoxelGridField.interpolate(density, inverse, weights)
         sigma = self.field.sigma_from_raw(raw[:, 0])
-        feats = VoxelGridField.interpolate(features, inverse[coloured], weights[coloured])
-        values = self.head(feats, batch.directions[samples.ray[coloured]])
-        result = self._shade(samples, sigma, values, coloured)
+        lit = coloured.nonzero().squeeze(1)
+        feats = VoxelGridField.interpolate(features, inverse.index_select(0, lit),
+                                           weights.index_select(0, lit))
+        values = self.head(feats, batch.directions.index_select(0, samples.ray[lit]))
+        result = self._shade(samples, sigma, values, lit)
         photometric = photometric_loss(result.intensity, batch.targets, self.config.loss)
         loss = photometric
         if self.config.distortion > 0:
@@ -269,10 +269,9 @@ class GridModel:
             count = min(TV_CELLS, len(inverse))
             pick = torch.randint(len(inverse), (count,), generator=self.generator,
                                  device=self.device)
-            edges = _EDGES.to(self.device)
-            a, b = inverse[pick][:, edges[:, 0]], inverse[pick][:, edges[:, 1]]
-            loss = loss + self.config.tv_density * (density[a] - density[b]).square().mean()
-            loss = loss + self.config.tv_features * (features[a] - features[b]).square().mean()
+            cells = inverse.index_select(0, pick)
+            loss = loss + self.config.tv_density * _cell_total_variation(density, cells)
+            loss = loss + self.config.tv_features * _cell_total_variation(features, cells)
         loss.backward()
         if density.grad is not None:
             real = unique > 0  # row 0 is the shared empty vertex
@@ -294,10 +293,12 @@ class GridModel:
         samples, rows, weights, coloured = self._march(batch, False)
         sigma = self.field.sigma_from_raw(
             VoxelGridField.interpolate(self.field.density, rows, weights)[:, 0])
-        values = self.head(VoxelGridField.interpolate(self.field.features, rows[coloured],
-                                                      weights[coloured]),
-                           batch.directions[samples.ray[coloured]])
-        result = self._shade(samples, sigma, values, coloured)
+        lit = coloured.nonzero().squeeze(1)
+        values = self.head(VoxelGridField.interpolate(self.field.features,
+                                                      rows.index_select(0, lit),
+                                                      weights.index_select(0, lit)),
+                           batch.directions.index_select(0, samples.ray[lit]))
+        result = self._shade(samples, sigma, values, lit)
         return {"intensity": result.intensity, "depth": result.depth,
                 "opacity": result.opacity}
 
@@ -351,6 +352,20 @@ class GridModel:
         if self.head_optimiser is not None:
             self.head_optimiser.load_state_dict(state["head_optimiser"])
         self.grid_optimiser.load_state_dict(state["grid_optimiser"])
+
+
+def _cell_total_variation(table: torch.Tensor, cells: torch.Tensor) -> torch.Tensor:
+    """Mean squared difference of a table's rows along the 12 edges of cells.
+
+    ``cells`` (N, 8) holds each cell's corner rows in C order of their (x, y, z) bits. The
+    corners are gathered once (their gradient is one scatter of 8 rows per cell, not two
+    of 12), and the 4 edges along each axis are differences of two halves of the corner
+    block (slices, no further gather).
+    """
+    corners = table.index_select(0, cells.reshape(-1)).reshape(len(cells), 2, 2, 2, -1)
+    total = sum((corners.narrow(axis, 1, 1) - corners.narrow(axis, 0, 1)).square().sum()
+                for axis in (1, 2, 3))
+    return total / (12 * len(cells) * table.shape[1])
 
 
 def _fit(mask: torch.Tensor, shape) -> torch.Tensor:

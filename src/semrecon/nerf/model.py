@@ -47,7 +47,8 @@ class RayBatch:
         return self._map(lambda value: value[start:stop])
 
     def index(self, rows: torch.Tensor) -> RayBatch:
-        return self._map(lambda value: value[rows])
+        """The rays at ``rows`` (an int64 index tensor)."""
+        return self._map(lambda value: value.index_select(0, rows))
 
     def to(self, device) -> RayBatch:
         return self._map(lambda value: value.to(device))

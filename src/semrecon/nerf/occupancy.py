@@ -100,6 +100,7 @@ class OccupancyGrid:
         self._flat = self.occupied.reshape(-1)
         self._strides = torch.tensor([lattice.resolution[1] * lattice.resolution[2],
                                       lattice.resolution[2], 1], device=occupied.device)
+        self._lookouts: dict[int, OccupancyGrid] = {}
 
     @classmethod
     def full(cls, lattice: Lattice, device=None) -> OccupancyGrid:
@@ -119,7 +120,15 @@ class OccupancyGrid:
         resolution = torch.tensor(self.lattice.resolution, device=points.device)
         inside = ((cells >= 0) & (cells < resolution)).all(-1)
         flat = (cells.clamp_min(0).minimum(resolution - 1) * self._strides).sum(-1)
-        return self._flat[flat] & inside
+        return self._flat.index_select(0, flat) & inside
+
+    def lookout(self, levels: int) -> OccupancyGrid:
+        """This grid with cells 2^levels times larger, dilated by one cell: the quick look
+        of :func:`~semrecon.nerf.sampling.occupied_spans`, computed once per grid (the grid
+        is not changed in place; every batch of rays asks for it)."""
+        if levels not in self._lookouts:
+            self._lookouts[levels] = occupancy_at_scale(self, levels).dilated(1)
+        return self._lookouts[levels]
 
     def dilated(self, cells: int = 1) -> OccupancyGrid:
         """Grow the occupied region by ``cells`` in every direction."""

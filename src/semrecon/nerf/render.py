@@ -136,8 +136,8 @@ def _segment_exclusive_cumsum(values: torch.Tensor, ray: torch.Tensor, rays: int
         return values
     exclusive = torch.cumsum(values.double(), dim=0) - values.double()
     first = torch.searchsorted(ray, torch.arange(rays, device=ray.device))
-    base = exclusive[first.clamp_max(len(values) - 1)]
-    return (exclusive - base[ray]).to(values.dtype)
+    base = exclusive.index_select(0, first.clamp_max(len(values) - 1))
+    return (exclusive - base.index_select(0, ray)).to(values.dtype)
 
 
 def packed_render_weights(sigma: torch.Tensor, delta: float | torch.Tensor,

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import torch
 
-from semrecon.nerf.occupancy import OccupancyGrid, occupancy_at_scale
+from semrecon.nerf.occupancy import OccupancyGrid
 from semrecon.nerf.render import packed_render_weights
 
 __all__ = [
@@ -128,12 +128,21 @@ def _packed_candidates(origins, directions, start, end, step, offset):
     counts = torch.ceil(((end - start) / step).clamp_min(0.0)).long()
     ray = torch.repeat_interleave(torch.arange(len(start), device=start.device), counts)
     first = torch.cumsum(counts, 0) - counts
-    k = torch.arange(len(ray), device=start.device) - first[ray]
-    t = start[ray] + (k.to(start.dtype) + offset[ray]) * step
-    inside = t < end[ray]
-    ray, t = ray[inside], t[inside]
-    points = origins[ray] + t[:, None] * directions[ray]
+    k = torch.arange(len(ray), device=start.device) - first.index_select(0, ray)
+    t = start.index_select(0, ray) + (k.to(start.dtype) + offset.index_select(0, ray)) * step
+    inside = _where(t < end.index_select(0, ray))
+    ray, t = ray.index_select(0, inside), t.index_select(0, inside)
+    points = origins.index_select(0, ray) + t[:, None] * directions.index_select(0, ray)
     return ray, t, points
+
+
+def _where(mask: torch.Tensor) -> torch.Tensor:
+    """Indices (N,) of a boolean vector's true entries.
+
+    Gathering several tensors with ``index_select`` on these indices is several times
+    faster on the CPU than indexing each with the mask (which finds them again every time).
+    """
+    return mask.nonzero().squeeze(1)
 
 
 def occupied_spans(origins: torch.Tensor, directions: torch.Tensor, lengths: torch.Tensor,
@@ -144,13 +153,13 @@ def occupied_spans(origins: torch.Tensor, directions: torch.Tensor, lengths: tor
     A quick look with cells 2^levels times larger (dilated by one, so no thin occupied part
     is stepped over); rays that see nothing get an empty span (start = end = 0).
     """
-    coarse = occupancy_at_scale(occupancy, levels).dilated(1)
+    coarse = occupancy.lookout(levels)
     step = 0.5 * coarse.lattice.voxel
     zero = torch.zeros_like(lengths)
     ray, t, points = _packed_candidates(origins, directions, zero, lengths, step,
                                         torch.full_like(lengths, 0.5))
-    hit = coarse.query(points)
-    ray, t = ray[hit], t[hit]
+    hit = _where(coarse.query(points))
+    ray, t = ray.index_select(0, hit), t.index_select(0, hit)
     start = torch.full_like(lengths, float("inf")).scatter_reduce(0, ray, t, reduce="amin")
     end = torch.full_like(lengths, -float("inf")).scatter_reduce(0, ray, t, reduce="amax")
     seen = torch.isfinite(start)
@@ -196,8 +205,9 @@ def march_occupied(origins: torch.Tensor, directions: torch.Tensor, lengths: tor
     start, end, offset = _spans_and_offsets(origins, directions, lengths, occupancy,
                                             jitter, generator)
     ray, t, points = _packed_candidates(origins, directions, start, end, step, offset)
-    keep = occupancy.query(points)
-    return PackedSamples(ray[keep], t[keep], points[keep], step, len(lengths))
+    keep = _where(occupancy.query(points))
+    return PackedSamples(ray.index_select(0, keep), t.index_select(0, keep),
+                         points.index_select(0, keep), step, len(lengths))
 
 
 def march_until_opaque(origins: torch.Tensor, directions: torch.Tensor,
@@ -244,34 +254,43 @@ def march_until_opaque(origins: torch.Tensor, directions: torch.Tensor,
     window = window_steps * step
     kept: list[tuple] = []
     opened = 0
-    open_rays = (end > start).nonzero().squeeze(1)
+    open_rays = _where(end > start)
     while len(open_rays):
-        first = start[open_rays] + opened * window
-        last = torch.minimum(first + window, end[open_rays])
-        local, t, points = _packed_candidates(origins[open_rays], directions[open_rays],
-                                              first, last, step, offset[open_rays])
-        inside = occupancy.query(points)
-        ray, t, points = open_rays[local[inside]], t[inside], points[inside]
+        first = start.index_select(0, open_rays) + opened * window
+        last = torch.minimum(first + window, end.index_select(0, open_rays))
+        local, t, points = _packed_candidates(
+            origins.index_select(0, open_rays), directions.index_select(0, open_rays),
+            first, last, step, offset.index_select(0, open_rays))
+        inside = _where(occupancy.query(points))
+        ray = open_rays.index_select(0, local.index_select(0, inside))
+        t, points = t.index_select(0, inside), points.index_select(0, inside)
         sigma, payload = density(points)
         _, within = packed_render_weights(sigma, step, ray, len(lengths))
-        transmittance = within * torch.exp(-optical[ray])  # times what earlier windows let through
-        alive = transmittance > termination
-        kept.append((ray[alive], t[alive], points[alive], sigma[alive],
-                     tuple(p[alive] for p in payload), transmittance[alive]))
+        # times what earlier windows let through
+        transmittance = within * torch.exp(-optical.index_select(0, ray))
+        alive = _where(transmittance > termination)
+        kept.append((*(v.index_select(0, alive) for v in (ray, t, points, sigma,
+                                                           transmittance)),
+                     tuple(p.index_select(0, alive) for p in payload)))
         optical.index_add_(0, ray, sigma * step)
         opened += 1
-        more = (last < end[open_rays]) & (torch.exp(-optical[open_rays]) > termination)
-        open_rays = open_rays[more]
+        more = (last < end.index_select(0, open_rays)) & (
+            torch.exp(-optical.index_select(0, open_rays)) > termination)
+        open_rays = open_rays.index_select(0, _where(more))
     if not kept:
         empty = torch.zeros(0, device=origins.device, dtype=origins.dtype)
         no_points = torch.zeros((0, 3), device=origins.device, dtype=origins.dtype)
         sigma, payload = density(no_points)
         return (PackedSamples(torch.zeros(0, dtype=torch.long, device=origins.device),
                               empty, no_points, step, len(lengths)), sigma, payload, empty)
-    rays, ts, points, sigmas, payloads, transmittances = zip(*kept, strict=True)
+    rays, ts, points, sigmas, transmittances, payloads = zip(*kept, strict=True)
     ray = torch.cat(rays)
     order = torch.argsort(ray, stable=True)  # windows come in t order: stable keeps it
-    payload = tuple(torch.cat(parts)[order] for parts in zip(*payloads, strict=True))
-    return (PackedSamples(ray[order], torch.cat(ts)[order], torch.cat(points)[order], step,
+
+    def in_order(parts):
+        return torch.cat(parts).index_select(0, order)
+
+    payload = tuple(in_order(parts) for parts in zip(*payloads, strict=True))
+    return (PackedSamples(ray.index_select(0, order), in_order(ts), in_order(points), step,
                           len(lengths)),
-            torch.cat(sigmas)[order], payload, torch.cat(transmittances)[order])
+            in_order(sigmas), payload, in_order(transmittances))

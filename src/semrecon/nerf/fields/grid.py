@@ -234,7 +234,8 @@ class VoxelGridField:
         wy = torch.stack([1.0 - fy, fy], -1)
         wz = torch.stack([1.0 - fz, fz], -1)
         weights = (wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :])
-        return self.row_of_vertex[vertex], weights.reshape(-1, 8)
+        rows = self.row_of_vertex.index_select(0, vertex.reshape(-1)).reshape(vertex.shape)
+        return rows, weights.reshape(-1, 8)
 
     @staticmethod
     def interpolate(table: torch.Tensor, rows: torch.Tensor, weights: torch.Tensor
@@ -252,7 +253,7 @@ class VoxelGridField:
         unique = flags.nonzero().squeeze(1)
         position = torch.zeros(self.rows, dtype=torch.long, device=rows.device)
         position[unique] = torch.arange(len(unique), device=rows.device)
-        return unique, position[rows]
+        return unique, position.index_select(0, rows.reshape(-1)).reshape(rows.shape)
 
     def sigma_from_raw(self, raw: torch.Tensor) -> torch.Tensor:
         """Post-activation density σ (1 / scene unit)."""
