@@ -47,21 +47,16 @@ one, against 0.82 µm trained on whole frames, and it scored 24.57 against 27.24
 same ten held-out views (docs/nerf.md). The held-out probe that times "PSNR 28" then covers
 whole frames.
 
-Then one case at a time, merging into one JSON (the table printed covers every case in it)::
+Then every case, one after the other in one process (or a few with ``--case``, merging into
+the same JSON; the table printed covers every case in it)::
 
-    flock /tmp/semrecon-cpu.lock python benchmarks/bench_nerf.py --json runs/bench_nerf.json \\
-        --case cantilever:grid:mse
-    flock /tmp/semrecon-cpu.lock python benchmarks/bench_nerf.py --json runs/bench_nerf.json \\
-        --case nanotube:grid:mse --case nanotube:nanonerf:mse --case nanotube:grid:l1 \\
-        --voxel-px 3 --init-alpha 0.999
+    flock /tmp/semrecon-cpu.lock python benchmarks/bench_nerf.py --json runs/bench_nerf.json
 
-(``--voxel-px 3``: the tube's grid at 3 px voxels, stages of 12, 6 and 3 px, makes 2137
-iterations in 10 minutes where 2 px voxels made 1226 (before ``march_until_opaque``), and
-scores higher on held-out views;
-``--init-alpha 0.999`` starts the first surface on the hull. docs/nerf.md has the
-comparison.)
-
-Without ``--case`` every case runs in this one process, one after the other.
+The grid trains with its default loss, L1 (the MSE cases are Table I's ablation), and the
+nanotube's grid with ``SCENE_GRID_SETTINGS``: 3 px voxels (stages of 12, 6 and 3 px; 2137
+iterations in 10 minutes where 2 px voxels made 1226 before ``march_until_opaque``, and
+higher held-out scores) and ``init_alpha`` 0.999, which starts the first surface on the
+hull. docs/nerf.md has the comparison.
 
 Real data (``--case pollen``): the seven Zeiss pollen tilts, imported and registered round the
 grain's centre, then trained on six and scored on the 0° view (see :func:`run_pollen`)::
@@ -89,8 +84,13 @@ from semrecon.core.dataset import read_dataset
 SCENES = ("cantilever", "nanotube")
 MODELS = ("grid", "nanonerf")
 LOSSES = ("mse", "l1")
-DEFAULT_CASES = ("cantilever:grid:mse", "nanotube:grid:mse", "cantilever:nanonerf:mse",
-                 "nanotube:nanonerf:mse", "cantilever:grid:l1", "nanotube:grid:l1")
+#: The grid's default loss is L1 (``TrainConfig.loss``); its MSE runs are Table I's ablation.
+DEFAULT_CASES = ("cantilever:grid:l1", "nanotube:grid:l1", "cantilever:nanonerf:mse",
+                 "nanotube:nanonerf:mse", "cantilever:grid:mse", "nanotube:grid:mse")
+#: The grid's settings per scene where they differ from the model's defaults (the flags
+#: ``--voxel-px`` and ``--init-alpha`` override them for every scene): the 60 µm tube at
+#: 3 px voxels (1 px: 15 M voxels, 23x the cantilever's) started nearly opaque on its hull.
+SCENE_GRID_SETTINGS = {"nanotube": {"voxel_px": 3.0, "init_alpha": 0.999}}
 TARGETS = {"cantilever": {"psnr": 33.0, "ssim": 0.98}, "nanotube": {"psnr": 29.0, "ssim": 0.93}}
 PAPER = {"cantilever": {"psnr": 32.82, "ssim": 0.9788, "mse": 6.733e-4},
          "nanotube": {"psnr": 28.13, "ssim": 0.9167, "mse": 0.0017}}
@@ -218,6 +218,7 @@ def run_case(case: str, args, previous: dict | None = None) -> dict:
     # cantilever's, and its grid work and 2.9 GB checkpoints then dominate the iterations)
     grid_settings = {}
     if model == "grid":
+        grid_settings.update(SCENE_GRID_SETTINGS.get(scene, {}))
         if args.voxel_px is not None:
             grid_settings["voxel_px"] = args.voxel_px
         if args.anchor_lr is not None:
@@ -336,7 +337,7 @@ def run_pollen(args) -> dict:
     dataset = read_dataset(data)
     tilts = [f.tilt_deg for f in dataset.frames]
     held = int(np.argmin(np.abs(tilts)))
-    run_dir = args.work / "pollen_grid_mse"
+    run_dir = args.work / "pollen_grid"
     if run_dir.exists():
         import shutil
         shutil.rmtree(run_dir)
@@ -379,7 +380,8 @@ def run_pollen(args) -> dict:
     write_png(out / f"view_{held:04d}_render.png", render["intensity"])
     write_png(out / f"view_{held:04d}_gt.png", target)
     return {
-        "case": "pollen:grid:mse", "scene": "pollen", "model": "grid", "loss": "mse",
+        "case": f"pollen:grid:{config.loss}", "scene": "pollen", "model": "grid",
+        "loss": config.loss,
         "data": {"dataset": str(data), "frames": len(tilts), "tilts_deg": tilts,
                  "size_px": [dataset.camera.width, dataset.camera.height]},
         "held_out_frame": held, "held_out_tilt_deg": tilts[held],
@@ -419,10 +421,10 @@ def table(cases: dict) -> str:
             f"{c['heldout_views_scored']}")
     lines.append("")
     for scene in SCENES:
-        grid = cases.get(f"{scene}:grid:mse")
+        grid = cases.get(f"{scene}:grid:l1")  # the grid's default loss
         nerf = cases.get(f"{scene}:nanonerf:mse")
         target, paper = TARGETS[scene], PAPER[scene]
-        for name in (f"{scene}:grid:mse", f"{scene}:grid:mse:retrack"):
+        for name in (f"{scene}:grid:l1", f"{scene}:grid:l1:retrack"):
             run = cases.get(name)
             if not run:
                 continue
@@ -448,10 +450,10 @@ def table(cases: dict) -> str:
                 ratio = "grid did not reach it"
             lines.append(f"{scene}: time to held-out probe PSNR {grid['psnr_goal']:g} dB: grid "
                          f"{_fmt(tg, '.0f')} s, nanonerf {_fmt(tn, '.0f')} s; {ratio}")
-        l1 = cases.get(f"{scene}:grid:l1")
-        if grid and l1:
-            lines.append(f"{scene}: Table I ablation (grid): MSE {grid['psnr']:.2f} dB / "
-                         f"{grid['ssim']:.4f}, L1 {l1['psnr']:.2f} dB / {l1['ssim']:.4f}")
+        mse = cases.get(f"{scene}:grid:mse")
+        if grid and mse:
+            lines.append(f"{scene}: Table I ablation (grid): MSE {mse['psnr']:.2f} dB / "
+                         f"{mse['ssim']:.4f}, L1 {grid['psnr']:.2f} dB / {grid['ssim']:.4f}")
     if pollen:
         nerf = pollen["scores"]["nerf"]
         lines.append(f"pollen (real, held-out {pollen['held_out_tilt_deg']:+.0f}° view, "
@@ -469,7 +471,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", type=Path, help="merge the figures into this JSON file")
     parser.add_argument("--case", action="append", default=None,
-                        help="SCENE:MODEL:LOSS, e.g. cantilever:grid:mse (repeatable; "
+                        help="SCENE:MODEL:LOSS, e.g. cantilever:grid:l1 (repeatable; "
                              "default: all six)")
     parser.add_argument("--minutes", type=float, default=10.0,
                         help="training minutes per case (default 10)")
@@ -479,10 +481,12 @@ def main() -> None:
     parser.add_argument("--nerf-views", type=int, default=1,
                         help="held-out views scored for nanonerf (default 1: minutes each)")
     parser.add_argument("--voxel-px", type=float, default=None,
-                        help="the grid model's finest voxel (px; default the model's, 1)")
+                        help="the grid model's finest voxel for every scene (px; default "
+                             "the model's, 1, and 3 for the nanotube)")
     parser.add_argument("--init-alpha", type=float, default=None,
                         help="the grid model's initial opacity of one coarsest voxel inside "
-                             "the hull (default the model's, 0.9)")
+                             "the hull for every scene (default the model's, 0.9, and 0.999 "
+                             "for the nanotube)")
     parser.add_argument("--anchor-lr", type=float, default=None,
                         help="the grid model's anchor refinement (px per step; default the "
                              "model's, 0: off)")

@@ -127,7 +127,9 @@ def test_anchor_refinement_learns_misrecorded_anchors(tmp_path):
     for index in (3, 5):
         record["frames"][index]["anchor_px"][1] += recorded_error[index, 1]
     (dataset.root / "dataset.json").write_text(json.dumps(record))
-    config = TrainConfig(iters=200, **{**TINY, "anchor_lr": 0.02, "box_margin_px": 0})
+    # MSE: the refinement was made and measured with it (with L1 the spread falls to 0.69×)
+    config = TrainConfig(iters=200, **{**TINY, "anchor_lr": 0.02, "box_margin_px": 0,
+                                       "loss": "mse"})
     train_run(dataset.root, tmp_path / "run", config)
     shifts = json.loads((tmp_path / "run" / "run.json").read_text())["anchor_shifts_px"]
     learnt = np.array([shifts[str(i)] for i in range(8)])
@@ -160,3 +162,14 @@ def test_anchor_refinement_resumes_and_is_refused_beside_retracking(two_views, t
     assert shifts[0] == shifts[1] and any(v != 0 for s in shifts[0].values() for v in s)
     with pytest.raises(ConfigError, match="choose one"):
         TrainConfig(anchor_lr=0.02, retrack_at=(0.5,))
+
+
+def test_the_default_loss_is_the_models_and_is_stored_resolved():
+    assert TrainConfig().loss == "l1"
+    assert TrainConfig(model="nanonerf").loss == "mse"
+    assert TrainConfig(loss="mse").loss == "mse"
+    stored = TrainConfig(model="nanonerf").to_dict()
+    assert stored["loss"] == "mse"
+    assert TrainConfig.from_dict(stored).loss == "mse"
+    with pytest.raises(ConfigError, match="loss must be"):
+        TrainConfig(loss="huber")

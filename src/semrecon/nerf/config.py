@@ -50,7 +50,9 @@ class TrainConfig:
                                    "--iters is not given)")
     iters: int | None = option(None, "number of training iterations (deterministic given the "
                                "seed; overrides --minutes)")
-    loss: Literal["mse", "l1"] = option("mse", "photometric loss (NanoNeRF Table I: L1 or MSE)")
+    loss: Literal["mse", "l1"] | None = option(
+        None, "photometric loss (NanoNeRF Table I: L1 or MSE; default: grid l1, which scored "
+        "higher than MSE on both benchmark scenes, nanonerf mse, as the paper trained it)")
     seed: int = option(0, "random seed (ray order, jitter, initialisation)")
     batch_rays: int | None = option(None, "rays per iteration (default: grid 4096, nanonerf "
                                     "1024 as in the paper)")
@@ -113,6 +115,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.model not in ("grid", "nanonerf"):
             raise ConfigError(f"model must be 'grid' or 'nanonerf', got {self.model!r}.")
+        if self.loss is None:  # the model's default, stored resolved (run.json, checkpoints)
+            object.__setattr__(self, "loss", "l1" if self.model == "grid" else "mse")
         if self.loss not in ("mse", "l1"):
             raise ConfigError(f"loss must be 'mse' or 'l1', got {self.loss!r}.")
         if self.minutes is not None and not self.minutes > 0:
