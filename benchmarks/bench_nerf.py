@@ -245,14 +245,15 @@ def run_case(case: str, args, previous: dict | None = None) -> dict:
         train_wall = time.perf_counter() - started
         train_peak = _peak_memory_mb()
     # NanoNeRF renders 192 MLP samples per pixel: minutes per 300x300 view on 2 cores, so it
-    # is scored on fewer views, without orbits, and meshed on a coarser lattice.
+    # is scored on fewer views, without orbits or re-tracked anchors (each of up to three
+    # re-tracking rounds renders the view again), and meshed on a coarser lattice.
     fast = model == "grid"
     region = parse_region(args.nanotube_region) if scene == "nanotube" else None
     eval_config = EvalConfig(max_views=args.views if fast else args.nerf_views,
                              pictures=6 if fast else args.nerf_views,
                              orbit=24 if fast else 0, mesh=True,
                              mesh_voxel_px=1.0 if fast else 8.0, tau_um=args.tau_um,
-                             region=region)
+                             align_px=2.0 if fast else 0.0, region=region)
     started = time.perf_counter()
     metrics = evaluate_run(run_dir, eval_config)
     eval_wall = time.perf_counter() - started

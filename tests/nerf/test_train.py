@@ -1,6 +1,7 @@
 """Training: a tiny grid model overfits, checkpoints resume exactly, bad checkpoints are refused."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,9 +11,11 @@ from semrecon.core.errors import CheckpointError, ConfigError
 from semrecon.metrics.image import psnr
 from semrecon.nerf.checkpoint import CHECKPOINT_FILE, load_checkpoint
 from semrecon.nerf.config import TrainConfig
+from semrecon.nerf.model import RayBatch
+from semrecon.nerf.render import packed_render_weights
 from semrecon.nerf.retrack import anchor_axes_scene
 from semrecon.nerf.run import load_run
-from semrecon.nerf.scene import SceneBox, load_target
+from semrecon.nerf.scene import SceneBox, frame_rays, load_target
 from semrecon.nerf.train import train_run
 
 from .synthetic import make_rotation_dataset
@@ -173,3 +176,25 @@ def test_the_default_loss_is_the_models_and_is_stored_resolved():
     assert TrainConfig.from_dict(stored).loss == "mse"
     with pytest.raises(ConfigError, match="loss must be"):
         TrainConfig(loss="huber")
+
+
+def test_samples_below_the_colour_threshold_skip_the_head(two_views, tmp_path):
+    train_run(two_views.root, tmp_path / "run", TrainConfig(iters=60, **TINY))
+    run = load_run(tmp_path / "run")
+    rays = frame_rays(run.dataset, 0, run.box, clip=run.clip)
+    batch = RayBatch(rays.origins, rays.directions, rays.lengths)
+    model = run.model
+    lit_counts = []
+    for threshold in (1e-4, 1e-1):
+        model.config = replace(model.config, colour_threshold=threshold)
+        samples, rows, weights, lit = model._march(batch, False)
+        sigma = model.field.sigma_from_raw(
+            model.field.interpolate(model.field.density, rows, weights)[:, 0])
+        render_weight, _ = packed_render_weights(sigma, samples.step, samples.ray,
+                                                 samples.rays)
+        expected = (render_weight > threshold).nonzero().squeeze(1)
+        assert torch.equal(lit, expected)
+        lit_counts.append(len(lit))
+    assert 0 < lit_counts[1] < lit_counts[0]
+    with pytest.raises(ConfigError, match="colour_threshold"):
+        TrainConfig(colour_threshold=1.5)

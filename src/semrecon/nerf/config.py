@@ -102,7 +102,13 @@ class TrainConfig:
                                 "masks, 0 off them); 0 turns it off")
     prune_alpha: float = option(1e-3, "grid: cells whose opacity bound falls below this are "
                                 "pruned from the occupancy grid at each growth")
-    termination: float = option(1e-3, "grid: stop a ray once its transmittance is below this")
+    termination: float = option(1e-2, "grid: stop a ray once its transmittance is below "
+                                "this (1e-2: a fifth of the trained nanotube's samples "
+                                "lay behind it)")
+    colour_threshold: float = option(1e-3, "grid: samples whose rendering weight is below "
+                                     "this get no intensity and skip the view head (DVGO's "
+                                     "fast_color_thres; 1e-3: a third of the trained "
+                                     "nanotube's samples, 0.55 % of its rendering weight)")
     anchor_lr: float = option(0.0, "grid: learn a shift (px) of every training view's "
                               "anchor (u0, v0) with the field, at this Adam learning rate "
                               "(px per step, decayed with the voxels'; affine cameras); 0: "
@@ -144,6 +150,9 @@ class TrainConfig:
             raise ConfigError(f"hull_votes must be at least 1, got {self.hull_votes!r}.")
         if self.box_margin_px < 0:
             raise ConfigError(f"box_margin_px must be 0 or more, got {self.box_margin_px!r}.")
+        if not 0 <= self.colour_threshold < 1:
+            raise ConfigError(f"colour_threshold must lie in [0, 1), got "
+                              f"{self.colour_threshold!r}.")
         if not 0 < self.init_alpha < 1:
             raise ConfigError(f"init_alpha must lie in (0, 1), got {self.init_alpha!r}.")
         if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):

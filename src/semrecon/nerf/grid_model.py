@@ -53,8 +53,6 @@ __all__ = ["GridModel"]
 
 #: How many sampled cells a step regularises with total variation.
 TV_CELLS = 8192
-#: Samples whose rendering weight is below this get no intensity (DVGO's fast_color_thres).
-COLOUR_THRESHOLD = 1e-4
 #: How deep (cells) :meth:`~semrecon.nerf.fields.grid.VoxelGridField.hidden_cells` looks
 #: for cells that no ray reaches, pruned at each growth.
 HIDDEN_DEPTH_CELLS = 16
@@ -199,9 +197,10 @@ class GridModel:
 
         Returns the samples whose transmittance is still above ``termination``
         (:func:`~semrecon.nerf.sampling.march_until_opaque`: the samples behind that point
-        are never laid), their corner rows and trilinear weights, and which of them carry
-        enough rendering weight to need an intensity (DVGO's "fast colour threshold": the
-        others contribute less than ``COLOUR_THRESHOLD`` each and are rendered black).
+        are never laid), their corner rows and trilinear weights, and the indices of those
+        that carry enough rendering weight to need an intensity (DVGO's "fast colour
+        threshold": the others contribute less than ``config.colour_threshold`` each and are
+        rendered black).
         """
         def density(points):
             rows, weights = self.field.corners(points)
@@ -213,7 +212,8 @@ class GridModel:
             self.step_length, density, self.config.termination, jitter=jitter,
             generator=self.generator)
         weight = transmittance * -torch.expm1(-sigma * samples.step)
-        return samples, rows, weights, weight > COLOUR_THRESHOLD
+        lit = (weight > self.config.colour_threshold).nonzero().squeeze(1)
+        return samples, rows, weights, lit
 
     def _shade(self, samples, sigma, values, lit):
         """Render the samples; ``values``: the intensity of the samples ``lit`` (indices)."""
@@ -237,7 +237,7 @@ class GridModel:
             self.anchor_optimiser.zero_grad(set_to_none=True)
             batch = replace(batch, origins=batch.origins + offset.detach())
         with torch.no_grad():
-            samples, rows, weights, coloured = self._march(batch, True)
+            samples, rows, weights, lit = self._march(batch, True)
             unique, inverse = self.field.unique_rows(rows)
         if offset is not None:
             # The same samples, now differentiable in the shift (their value is unchanged).
@@ -247,10 +247,10 @@ class GridModel:
         features = self.field.features.index_select(0, unique).requires_grad_()
         raw = VoxelGridField.interpolate(density, inverse, weights)
         sigma = self.field.sigma_from_raw(raw[:, 0])
-        lit = coloured.nonzero().squeeze(1)
         feats = VoxelGridField.interpolate(features, inverse.index_select(0, lit),
                                            weights.index_select(0, lit))
-        values = self.head(feats, batch.directions.index_select(0, samples.ray[lit]))
+        values = self.head(feats, batch.directions.index_select(
+            0, samples.ray.index_select(0, lit)))
         result = self._shade(samples, sigma, values, lit)
         photometric = photometric_loss(result.intensity, batch.targets, self.config.loss)
         loss = photometric
@@ -286,18 +286,18 @@ class GridModel:
         with torch.no_grad():
             mse = (result.intensity - batch.targets).square().mean()
         return {"loss": float(loss.detach()), "mse": float(mse),
-                "samples": float(samples.count), "coloured": float(coloured.sum())}
+                "samples": float(samples.count), "coloured": float(len(lit))}
 
     @torch.no_grad()
     def render(self, batch: RayBatch) -> dict[str, torch.Tensor]:
-        samples, rows, weights, coloured = self._march(batch, False)
+        samples, rows, weights, lit = self._march(batch, False)
         sigma = self.field.sigma_from_raw(
             VoxelGridField.interpolate(self.field.density, rows, weights)[:, 0])
-        lit = coloured.nonzero().squeeze(1)
         values = self.head(VoxelGridField.interpolate(self.field.features,
                                                       rows.index_select(0, lit),
                                                       weights.index_select(0, lit)),
-                           batch.directions.index_select(0, samples.ray[lit]))
+                           batch.directions.index_select(
+                               0, samples.ray.index_select(0, lit)))
         result = self._shade(samples, sigma, values, lit)
         return {"intensity": result.intensity, "depth": result.depth,
                 "opacity": result.opacity}
