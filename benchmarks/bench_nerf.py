@@ -80,13 +80,18 @@ import numpy as np
 
 from semrecon.core.atomic import atomic_write_json
 from semrecon.core.dataset import read_dataset
+from semrecon.nerf.config import TrainConfig
 
 SCENES = ("cantilever", "nanotube")
 MODELS = ("grid", "nanonerf")
 LOSSES = ("mse", "l1")
-#: The grid's default loss is L1 (``TrainConfig.loss``); its MSE runs are Table I's ablation.
-DEFAULT_CASES = ("cantilever:grid:l1", "nanotube:grid:l1", "cantilever:nanonerf:mse",
-                 "nanotube:nanonerf:mse", "cantilever:grid:mse", "nanotube:grid:mse")
+#: The grid's default loss (``TrainConfig.loss``: L1): its headline cases; the other loss
+#: is Table I's ablation.
+GRID_LOSS = TrainConfig(model="grid").loss
+ABLATION_LOSS = next(loss for loss in LOSSES if loss != GRID_LOSS)
+DEFAULT_CASES = (f"cantilever:grid:{GRID_LOSS}", f"nanotube:grid:{GRID_LOSS}",
+                 "cantilever:nanonerf:mse", "nanotube:nanonerf:mse",
+                 f"cantilever:grid:{ABLATION_LOSS}", f"nanotube:grid:{ABLATION_LOSS}")
 #: The grid's settings per scene where they differ from the model's defaults (the flags
 #: ``--voxel-px`` and ``--init-alpha`` override them for every scene): the 60 µm tube at
 #: 3 px voxels (1 px: 15 M voxels, 23x the cantilever's) started nearly opaque on its hull.
@@ -197,7 +202,7 @@ def anchor_errors(data: Path, run_dir: Path) -> dict | None:
 def run_case(case: str, args, previous: dict | None = None) -> dict:
     import torch
 
-    from semrecon.nerf.config import EvalConfig, TrainConfig, parse_region
+    from semrecon.nerf.config import EvalConfig, parse_region
     from semrecon.nerf.evaluate import evaluate_run
     from semrecon.nerf.train import TrainResult, train_run
 
@@ -324,7 +329,6 @@ def run_pollen(args) -> dict:
     import torch
 
     from semrecon.metrics.image import image_metrics
-    from semrecon.nerf.config import TrainConfig
     from semrecon.nerf.pictures import colour_depth, panel, write_png
     from semrecon.nerf.run import load_run
     from semrecon.nerf.scene import load_target
@@ -422,10 +426,10 @@ def table(cases: dict) -> str:
             f"{c['heldout_views_scored']}")
     lines.append("")
     for scene in SCENES:
-        grid = cases.get(f"{scene}:grid:l1")  # the grid's default loss
+        grid = cases.get(f"{scene}:grid:{GRID_LOSS}")
         nerf = cases.get(f"{scene}:nanonerf:mse")
         target, paper = TARGETS[scene], PAPER[scene]
-        for name in (f"{scene}:grid:l1", f"{scene}:grid:l1:retrack"):
+        for name in (f"{scene}:grid:{GRID_LOSS}", f"{scene}:grid:{GRID_LOSS}:retrack"):
             run = cases.get(name)
             if not run:
                 continue
@@ -451,10 +455,10 @@ def table(cases: dict) -> str:
                 ratio = "grid did not reach it"
             lines.append(f"{scene}: time to held-out probe PSNR {grid['psnr_goal']:g} dB: grid "
                          f"{_fmt(tg, '.0f')} s, nanonerf {_fmt(tn, '.0f')} s; {ratio}")
-        mse = cases.get(f"{scene}:grid:mse")
-        if grid and mse:
+        mse, l1 = (cases.get(f"{scene}:grid:{loss}") for loss in ("mse", "l1"))
+        if mse and l1:
             lines.append(f"{scene}: Table I ablation (grid): MSE {mse['psnr']:.2f} dB / "
-                         f"{mse['ssim']:.4f}, L1 {grid['psnr']:.2f} dB / {grid['ssim']:.4f}")
+                         f"{mse['ssim']:.4f}, L1 {l1['psnr']:.2f} dB / {l1['ssim']:.4f}")
     if pollen:
         nerf = pollen["scores"]["nerf"]
         lines.append(f"pollen (real, held-out {pollen['held_out_tilt_deg']:+.0f}° view, "

@@ -215,6 +215,14 @@ class GridModel:
         lit = (weight > self.config.colour_threshold).nonzero().squeeze(1)
         return samples, rows, weights, lit
 
+    def _lit_intensity(self, features, rows, weights, lit, samples, batch):
+        """The view head's intensity (N_lit,) of the samples ``lit`` (indices), from their
+        trilinear ``features`` (rows of that table at ``rows``) and their rays' beam direction."""
+        feats = VoxelGridField.interpolate(features, rows.index_select(0, lit),
+                                           weights.index_select(0, lit))
+        return self.head(feats, batch.directions.index_select(
+            0, samples.ray.index_select(0, lit)))
+
     def _shade(self, samples, sigma, values, lit):
         """Render the samples; ``values``: the intensity of the samples ``lit`` (indices)."""
         weights, _ = packed_render_weights(sigma, samples.step, samples.ray, samples.rays)
@@ -247,10 +255,7 @@ class GridModel:
         features = self.field.features.index_select(0, unique).requires_grad_()
         raw = VoxelGridField.interpolate(density, inverse, weights)
         sigma = self.field.sigma_from_raw(raw[:, 0])
-        feats = VoxelGridField.interpolate(features, inverse.index_select(0, lit),
-                                           weights.index_select(0, lit))
-        values = self.head(feats, batch.directions.index_select(
-            0, samples.ray.index_select(0, lit)))
+        values = self._lit_intensity(features, inverse, weights, lit, samples, batch)
         result = self._shade(samples, sigma, values, lit)
         photometric = photometric_loss(result.intensity, batch.targets, self.config.loss)
         loss = photometric
@@ -293,11 +298,7 @@ class GridModel:
         samples, rows, weights, lit = self._march(batch, False)
         sigma = self.field.sigma_from_raw(
             VoxelGridField.interpolate(self.field.density, rows, weights)[:, 0])
-        values = self.head(VoxelGridField.interpolate(self.field.features,
-                                                      rows.index_select(0, lit),
-                                                      weights.index_select(0, lit)),
-                           batch.directions.index_select(
-                               0, samples.ray.index_select(0, lit)))
+        values = self._lit_intensity(self.field.features, rows, weights, lit, samples, batch)
         result = self._shade(samples, sigma, values, lit)
         return {"intensity": result.intensity, "depth": result.depth,
                 "opacity": result.opacity}
