@@ -384,7 +384,8 @@ def test_pixel_integration_gives_the_exact_covered_fraction(edge_u):
 @pytest.mark.parametrize("fork", ["1", "0"])
 def test_pixel_integration_in_bands_changes_nothing(fork, monkeypatch):
     """The pixels to integrate split over bands (forked or threaded), each integrated
-    through all its refinements in one band: the same means and ray count as one pass."""
+    through all its refinements in one band: the same means as one pass (the rays shaded
+    ahead depend on how many intervals a band splits, so the ray count may differ)."""
     from semrecon.sem.antialias import integrate_pixels
     from semrecon.sem.threads import map_in_bands
 
@@ -400,9 +401,35 @@ def test_pixel_integration_in_bands_changes_nothing(fork, monkeypatch):
     three, rays_three = integrate_pixels(value, kind, depth, shade, bands=3,
                                          map_bands=map_in_bands)
     assert rays_one > 3 * 256 * 4  # enough pixels for three bands
-    assert rays_three == rays_one
+    assert rays_three > 0
     assert np.array_equal(one, three)
     assert not np.array_equal(one, value)
+
+
+def test_midpoints_shaded_ahead_change_no_mean(monkeypatch):
+    """The last refinements bisect towards a silhouette; their midpoints, shaded several
+    levels ahead in one call, give the same means as one level per call, in fewer calls."""
+    import semrecon.sem.antialias as antialias
+
+    edge = _step_shade(3.37)
+
+    def run(budget):
+        calls = []
+
+        def shade(u, v):
+            calls.append(u.size)
+            return edge(u, v)
+
+        monkeypatch.setattr(antialias, "_AHEAD_RAYS", budget)
+        u = np.tile(np.arange(8.0), (3, 1)) + 0.01 * np.arange(3)[:, None]
+        value, kind, depth = edge(u, np.zeros_like(u))
+        return antialias.integrate_pixels(value, kind, depth, shade), calls
+
+    (ahead, rays_ahead), calls_ahead = run(16384)
+    (level_by_level, rays_plain), calls_plain = run(1)  # no room ahead: one level per call
+    assert np.array_equal(ahead, level_by_level)
+    assert len(calls_ahead) < len(calls_plain) == 6  # first samples + 5 refinements
+    assert rays_ahead > rays_plain  # the halves no level asked for
 
 
 def test_pixel_integration_shades_each_point_once():

@@ -42,6 +42,9 @@ _YIELD_REFINEMENTS = 2
 _STEEPEST_SLOPE = 12.0
 _DEPTH_SLACK = 2.0
 
+#: Most rays shaded in one call for midpoints of levels still to come (_ShadedAhead).
+_AHEAD_RAYS = 16384
+
 #: Fewer pixels than this per band are integrated in one (a band's start-up would
 #: dominate).
 _MIN_BAND_PIXELS = 256
@@ -241,8 +244,10 @@ def _integrate_selected(signal, kind, depth, shade: ShadePoints, rows: np.ndarra
     kind_a, kind_b = kinds[:, :-1].ravel(), kinds[:, 1:].ravel()
     depth_a, depth_b = depths[:, :-1].ravel(), depths[:, 1:].ravel()
     total = np.zeros(rows.size)
+    ahead = _ShadedAhead(shade, cols, rows, axis_u, samples * 2 ** refinements)
     for level in range(refinements + 1):
-        split = (kind_a != kind_b) | _depth_jump(depth_a, depth_b, b - a)
+        geometric = (kind_a != kind_b) | _depth_jump(depth_a, depth_b, b - a)
+        split = geometric.copy()
         if level < _YIELD_REFINEMENTS:  # a yield change alone: creases, material borders
             split |= np.abs(value_a - value_b) > threshold
         if level == refinements:
@@ -251,20 +256,88 @@ def _integrate_selected(signal, kind, depth, shade: ShadePoints, rows: np.ndarra
         np.add.at(total, pixel[keep], 0.5 * (value_a[keep] + value_b[keep]) * (b[keep] - a[keep]))
         if not split.any():
             break
-        middle = 0.5 * (a[split] + b[split])
-        owner = pixel[split]
-        value_m, kind_m, depth_m = _shade(shade, cols[owner] + axis_u[owner] * middle,
-                                          rows[owner] + axis_v[owner] * middle)
-        rays += middle.size
+        owner, a_split, b_split = pixel[split], a[split], b[split]
+        middle = 0.5 * (a_split + b_split)
+        # Once the levels to come split by kind and depth alone, an interval split for
+        # them is a bisection down one path: its later midpoints are shaded now, in this
+        # call (_ShadedAhead).
+        ahead_levels = np.where(geometric[split] & (level + 1 >= _YIELD_REFINEMENTS),
+                                refinements - level, 1)
+        value_m, kind_m, depth_m = ahead.midpoints(owner, a_split, b_split, ahead_levels)
         pixel = np.concatenate([owner, owner])
-        a, b = np.concatenate([a[split], middle]), np.concatenate([middle, b[split]])
+        a, b = np.concatenate([a_split, middle]), np.concatenate([middle, b_split])
         value_a, value_b = (np.concatenate([value_a[split], value_m]),
                             np.concatenate([value_m, value_b[split]]))
         kind_a, kind_b = (np.concatenate([kind_a[split], kind_m]),
                           np.concatenate([kind_m, kind_b[split]]))
         depth_a, depth_b = (np.concatenate([depth_a[split], depth_m]),
                             np.concatenate([depth_m, depth_b[split]]))
-    return total, rays
+    return total, rays + ahead.rays
+
+
+class _ShadedAhead:
+    """Midpoints of refined sub-intervals, shaded a few levels ahead where that is cheap.
+
+    Near a silhouette the last refinements are a bisection: of an interval's two halves
+    only the one whose ends still differ splits again. Shaded one level per call, each
+    level's few rays crawl the same wall for the whole march again (a call costs its
+    ~100 marching iterations, not its rays); so where few intervals split, the midpoints
+    of all the levels still to come are shaded in one call (2^depth − 1 per interval,
+    while at most :data:`_AHEAD_RAYS` rays), kept by their position, and looked up when
+    their level comes. Only points on the grid of 1 / ``grid`` px are shaded, and each
+    ray's result does not depend on its companions in a call, so the means are the same;
+    only points no level asks for are shaded in addition.
+    """
+
+    def __init__(self, shade: ShadePoints, cols, rows, axis_u, grid: int):
+        self.shade, self.cols, self.rows, self.axis_u = shade, cols, rows, axis_u
+        self.grid = grid
+        self.keys = np.empty(0, dtype=np.int64)
+        self.values = np.empty(0)
+        self.kinds = np.empty(0, dtype=np.int8)
+        self.depths = np.empty(0)
+        self.rays = 0
+
+    def _key(self, owner, offset):
+        return owner * (self.grid + 1) + np.rint((offset + 0.5) * self.grid).astype(np.int64)
+
+    def _shade_points(self, owner, offset):
+        axis_u = self.axis_u[owner]
+        shaded = _shade(self.shade, self.cols[owner] + axis_u * offset,
+                        self.rows[owner] + (1.0 - axis_u) * offset)
+        self.rays += offset.size
+        keys = np.concatenate([self.keys, self._key(owner, offset)])
+        order = np.argsort(keys, kind="stable")
+        self.keys = keys[order]
+        self.values = np.concatenate([self.values, shaded[0]])[order]
+        self.kinds = np.concatenate([self.kinds, shaded[1]])[order]
+        self.depths = np.concatenate([self.depths, shaded[2]])[order]
+
+    def midpoints(self, owner, a, b, levels):
+        """(yield, kind, depth) at the midpoints of intervals [a, b] of pixels ``owner``;
+        those not shaded yet are shaded together with the midpoints of up to ``levels``
+        (per interval) levels of halves below, within the call's ray budget."""
+        middle = 0.5 * (a + b)
+        keys = self._key(owner, middle)
+        found = np.searchsorted(self.keys, keys)
+        known = found < self.keys.size
+        known[known] = self.keys[found[known]] == keys[known]
+        if not known.all():
+            new = np.flatnonzero(~known)
+            # the most levels that keep 2^levels − 1 points per interval within the budget
+            budget = max(1, int(np.log2(_AHEAD_RAYS / new.size + 1)))
+            depth = np.minimum(levels[new], budget)
+            owners, offsets = [], []
+            for count in np.unique(depth):
+                group = new[depth == count]
+                parts = 2 ** int(count)  # the interior points of [a, b] cut into `parts`
+                fraction = np.arange(1, parts) / parts
+                offsets.append((a[group, None] + (b[group] - a[group])[:, None]
+                                * fraction[None, :]).ravel())
+                owners.append(np.repeat(owner[group], parts - 1))
+            self._shade_points(np.concatenate(owners), np.concatenate(offsets))
+            found = np.searchsorted(self.keys, keys)
+        return self.values[found], self.kinds[found], self.depths[found]
 
 
 def _shade(shade: ShadePoints, u: np.ndarray, v: np.ndarray):
