@@ -421,7 +421,7 @@ def test_midpoints_shaded_ahead_change_no_mean(monkeypatch):
             return edge(u, v)
 
         monkeypatch.setattr(antialias, "_AHEAD_RAYS", budget)
-        u = np.tile(np.arange(8.0), (3, 1)) + 0.01 * np.arange(3)[:, None]
+        u = np.tile(np.arange(8.0), (3, 1))
         value, kind, depth = edge(u, np.zeros_like(u))
         return antialias.integrate_pixels(value, kind, depth, shade), calls
 

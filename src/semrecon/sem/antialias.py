@@ -282,11 +282,12 @@ class _ShadedAhead:
     only the one whose ends still differ splits again. Shaded one level per call, each
     level's few rays crawl the same wall for the whole march again (a call costs its
     ~100 marching iterations, not its rays); so where few intervals split, the midpoints
-    of all the levels still to come are shaded in one call (2^depth − 1 per interval,
-    while at most :data:`_AHEAD_RAYS` rays), kept by their position, and looked up when
-    their level comes. Only points on the grid of 1 / ``grid`` px are shaded, and each
-    ray's result does not depend on its companions in a call, so the means are the same;
-    only points no level asks for are shaded in addition.
+    of all the levels still to come are shaded in one call (2^k − 1 per interval for k
+    levels, as many levels as keep the call within :data:`_AHEAD_RAYS` rays), kept by
+    their position, and looked up when their level comes. Only points on the grid of
+    1 / ``grid`` px are shaded, and each ray's result does not depend on its companions
+    in a call, so the means are the same; only points no level asks for are shaded in
+    addition.
     """
 
     def __init__(self, shade: ShadePoints, cols, rows, axis_u, grid: int):
