@@ -384,8 +384,10 @@ def test_pixel_integration_gives_the_exact_covered_fraction(edge_u):
 @pytest.mark.parametrize("fork", ["1", "0"])
 def test_pixel_integration_in_bands_changes_nothing(fork, monkeypatch):
     """The pixels to integrate split over bands (forked or threaded), each integrated
-    through all its refinements in one band: the same means as one pass (the rays shaded
-    ahead depend on how many intervals a band splits, so the ray count may differ)."""
+    through all its refinements in one band: the same means as one pass, and with no
+    midpoints shaded ahead (whose number depends on how many intervals a band splits)
+    the same ray count."""
+    import semrecon.sem.antialias as antialias
     from semrecon.sem.antialias import integrate_pixels
     from semrecon.sem.threads import map_in_bands
 
@@ -398,12 +400,17 @@ def test_pixel_integration_in_bands_changes_nothing(fork, monkeypatch):
     v, u = np.mgrid[0:40, 0:64].astype(float)
     value, kind, depth = shade(u, v)
     one, rays_one = integrate_pixels(value, kind, depth, shade)
-    three, rays_three = integrate_pixels(value, kind, depth, shade, bands=3,
-                                         map_bands=map_in_bands)
+    three, _ = integrate_pixels(value, kind, depth, shade, bands=3,
+                                map_bands=map_in_bands)
     assert rays_one > 3 * 256 * 4  # enough pixels for three bands
-    assert rays_three > 0
     assert np.array_equal(one, three)
     assert not np.array_equal(one, value)
+    monkeypatch.setattr(antialias, "_AHEAD_RAYS", 1)  # one level per call
+    plain_one, plain_rays_one = integrate_pixels(value, kind, depth, shade)
+    plain_three, plain_rays_three = integrate_pixels(value, kind, depth, shade, bands=3,
+                                                     map_bands=map_in_bands)
+    assert plain_rays_three == plain_rays_one
+    assert np.array_equal(plain_one, one) and np.array_equal(plain_three, one)
 
 
 def test_midpoints_shaded_ahead_change_no_mean(monkeypatch):
