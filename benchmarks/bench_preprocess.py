@@ -18,8 +18,9 @@ by the robot's in-situ error (N(0, 0.8 px) per axis, clipped to the paper's ±2 
 * ``apex`` (diagnostic, not in the default cases): where the *visible* tip ends against the
   anchor, on noise-free, unblurred views magnified ``--apex-zoom`` times around the anchor
   (the simulator's centre-ray masks): the silhouette's extreme point along the tip's axis
-  (to ±1/(2·zoom) px) and where its two edge lines meet, for the default texture and for
-  the smooth CAD tip. What the image shows of the apex, against the nominal apex.
+  (to ±1/(2·zoom) px) and where its two edge lines meet (fitted 1–3 px from the anchor, and
+  2–``--apex-line-reach-px`` px), for the default texture and for the smooth CAD tip. What
+  the image shows of the apex, against the nominal apex.
 
 ``--cases`` picks any of segmentation, tracking, psnr, speed, apex (default all but apex).
 ``--specimen-seed`` draws another texture realisation of the same cantilever (default 0, the
@@ -119,7 +120,8 @@ def measure(views, anchors, cases) -> dict:
 
 
 def visible_apex(count: int, step_deg: float, start_deg: float, size: int, *,
-                 zoom: int = 16, reach_px: float = 3.0, specimen_seed: int = 0) -> dict:
+                 zoom: int = 16, reach_px: float = 3.0, line_reach_px: float = 12.0,
+                 specimen_seed: int = 0) -> dict:
     """How far the visible tip reaches beyond the anchor (the nominal apex), per texture.
 
     Each view of the series is rendered again ``zoom`` times magnified around the anchor
@@ -130,22 +132,25 @@ def visible_apex(count: int, step_deg: float, start_deg: float, size: int, *,
     camera; positive = the visible apex lies beyond the nominal one), located to ±1/(2 zoom)
     px on the iso-line of the mask. ``edge_lines_corner_rms_px``: the distance from the
     anchor of where the two silhouette lines (fitted between 1 px and ``reach_px``) meet,
-    the apex a sharp-wedge model of the same exact edges would find.
+    the apex a sharp-wedge model of the same exact edges would find;
+    ``long_edge_lines_corner_rms_px`` the same for lines fitted between 2 px and
+    ``line_reach_px``, where the texture's offsets of the edges (1 µm correlation, ≈ 5 px)
+    average over more of each edge.
     """
     camera = AffineCamera(PAPER_JACOBIAN_PX_PER_NM, size, size)
     t0 = default_t0_nm(camera)
-    side = 2 * int(np.ceil(reach_px * zoom)) + 2
+    side = 2 * int(np.ceil(max(reach_px, line_reach_px) * zoom)) + 2
     fine = AffineCamera(np.asarray(PAPER_JACOBIAN_PX_PER_NM) * zoom, side, side)
     centre = (side - 1) / 2.0
     rows, cols = np.mgrid[0:side, 0:side]
     offsets = np.stack([cols - centre, rows - centre], axis=-1) / zoom  # series px
     near = np.hypot(offsets[..., 0], offsets[..., 1]) <= reach_px
     settings = SemSettings(blur_sigma_px=0.0)
-    figures = {"zoom": zoom, "reach_px": reach_px,
+    figures = {"zoom": zoom, "reach_px": reach_px, "line_reach_px": line_reach_px,
                "nm_per_px": float(1.0 / np.linalg.norm(np.asarray(PAPER_JACOBIAN_PX_PER_NM)[0]))}
     for texture in (1.0, 0.0):
         specimen = get_specimen("cantilever", texture=texture, seed=specimen_seed)
-        protrusion, corners = [], []
+        protrusion, corners, long_corners = [], [], []
         for index in range(count):
             pose = rotation_series_pose(start_deg + index * step_deg, PAPER_ROTATION_AXIS, t0)
             view = render_view(specimen, fine, pose, anchor_px=(centre, centre),
@@ -155,15 +160,21 @@ def visible_apex(count: int, step_deg: float, start_deg: float, size: int, *,
             # The silhouette midway between inside and outside centre rays (±1/(2 zoom) px).
             edge = np.vstack(find_contours(np.pad(view.mask, 1).astype(float), 0.5))
             edge = (edge[:, ::-1] - 1 - centre) / zoom
-            edge = edge[np.hypot(edge[:, 0], edge[:, 1]) <= reach_px]
+            distance = np.hypot(edge[:, 0], edge[:, 1])
+            long_corners.append(_edge_lines_corner(edge[distance <= line_reach_px], axis,
+                                                   inner_px=2.0))
+            edge = edge[distance <= reach_px]
             protrusion.append(float(-np.min(edge @ axis)))
             corners.append(_edge_lines_corner(edge, axis, inner_px=1.0))
         values, corners = np.array(protrusion), np.array(corners)
+        long_corners = np.array(long_corners)
         figures[f"texture_{texture:g}"] = {
             "protrusion_px": [round(v, 3) for v in values],
             "mean_px": float(values.mean()), "min_px": float(values.min()),
             "max_px": float(values.max()), "rms_px": float(np.sqrt(np.mean(values ** 2))),
-            "edge_lines_corner_rms_px": float(np.sqrt(np.mean(np.sum(corners ** 2, axis=1))))}
+            "edge_lines_corner_rms_px": float(np.sqrt(np.mean(np.sum(corners ** 2, axis=1)))),
+            "long_edge_lines_corner_rms_px": float(np.sqrt(np.mean(np.sum(long_corners ** 2,
+                                                                          axis=1))))}
     return figures
 
 
@@ -212,6 +223,8 @@ def main() -> None:
                         help="texture realisation of the cantilever (0 = the simulator's)")
     parser.add_argument("--apex-zoom", type=int, default=16,
                         help="magnification of the apex case's unblurred views")
+    parser.add_argument("--apex-line-reach-px", type=float, default=12.0,
+                        help="apex case: the long silhouette lines reach this far (px)")
     parser.add_argument("--cases", nargs="+", default=list(DEFAULT_CASES), choices=CASES,
                         help="what to measure (each can run on its own)")
     parser.add_argument("--json", help="also write the figures to this file")
@@ -231,7 +244,7 @@ def main() -> None:
         if "apex" in cases:
             report["series"].setdefault(key, {})["visible_apex"] = visible_apex(
                 args.views, step, args.start_deg, args.size, zoom=args.apex_zoom,
-                specimen_seed=args.specimen_seed)
+                line_reach_px=args.apex_line_reach_px, specimen_seed=args.specimen_seed)
     if "speed" in cases:
         report["nlm_640x480"] = nlm_speed()
     print(json.dumps(report, indent=2))
