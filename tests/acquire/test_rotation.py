@@ -126,3 +126,17 @@ def test_replay_re_runs_the_recorded_control_loop(acquired, tmp_path):
     entry_path.write_text(json.dumps(entry))
     with pytest.raises(ReplayMismatchError, match="the controller moved by"):
         replay_rotation(copy)
+
+
+def test_steps_larger_than_the_positioners_allow_are_taken_in_control_steps(tmp_path):
+    # 10° about the paper's 451 µm lever move the tip by 79 µm, beyond one 50 µm linear
+    # step: each rotation goes in chords of ≤ 45 µm (5.72°), two control steps per image.
+    dataset = acquire(_config(tmp_path / "series", count=2, step_deg=10.0))
+    frame = dataset.frames[1]
+    assert frame.extra["control_steps"] == 2 and dataset.frames[0].extra["control_steps"] == 1
+    assert abs(frame.angle_deg - 10.0) < 0.01
+    truth = np.array(frame.extra["truth"]["anchor_px"])
+    assert np.linalg.norm(np.array(frame.anchor_px) - truth) < 2.0
+    assert frame.extra["final_error_px"] < 2.0
+    report = replay_rotation(dataset.root)  # the journal's limits split the replay alike
+    assert report.frames == 2 and report.largest_difference_nm == 0.0

@@ -169,7 +169,6 @@ def test_other_settings_and_foreign_folders_are_refused(demo, tmp_path):
 
 
 @pytest.mark.parametrize("options, message", [
-    ({"rotation_views": 36, "rotation_train_views": 6}, "rotation_views must be at least 57"),
     ({"rotation_views": 6, "rotation_train_views": 6}, "rotation_train_views must lie"),
     ({"linear_count": 2}, "linear_count must be at least 3"),
     ({"linear_step_um": 0.0}, "linear_step_um must be a positive number"),

@@ -5,18 +5,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from semrecon.acquire.insitu import step_to_angle, substep_limits
 from semrecon.core.records import PAPER_JACOBIAN_PX_PER_NM
 from semrecon.robot import (
     AnchorImaging,
     AnchorObserver,
     InSituRotationController,
+    MotionLimitError,
     PidController,
     PidGains,
+    PositionerSpec,
     PositioningError,
     TrackingLostError,
     fine_position,
     fine_positioning_move,
     rotation_feedforward,
+    rotation_substeps,
 )
 
 from .conftest import TARGET_PX, make_bench
@@ -98,3 +102,47 @@ def test_the_anchor_leaving_the_view_stops_with_a_clear_error():
         for _ in range(20):
             robot.rotate(1.0)
             sensor.observe()
+
+
+def test_rotation_substeps_keep_each_chord_within_the_limit():
+    axis = np.array([0.0, 1.0, 0.0])
+    arm = np.array([400_000.0, 123_456.0, 0.0])  # 400 µm from the axis, and along it
+    # A chord of 2 r sin(δ/2) ≤ 25 µm allows δ ≤ 2 arcsin(25/800) = 3.581° per step.
+    assert rotation_substeps(10.0, axis, arm, max_rotation_deg=10.0,
+                             max_displacement_nm=25_000.0) == 3
+    assert rotation_substeps(-3.5, axis, arm, max_rotation_deg=10.0,
+                             max_displacement_nm=25_000.0) == 1
+    assert rotation_substeps(3.6, axis, arm, max_rotation_deg=10.0,
+                             max_displacement_nm=25_000.0) == 2
+    # On the axis only the rotary limit counts; a rotation of exactly the limit is one step.
+    on_axis = np.array([0.0, 5_000.0, 0.0])
+    assert rotation_substeps(10.0, axis, on_axis, max_rotation_deg=10.0,
+                             max_displacement_nm=25_000.0) == 1
+    assert rotation_substeps(20.0, axis, on_axis, max_rotation_deg=10.0,
+                             max_displacement_nm=25_000.0) == 2
+    assert rotation_substeps(0.0, axis, arm, max_rotation_deg=1.0,
+                             max_displacement_nm=1.0) == 1
+
+
+@pytest.mark.parametrize("method", ["pid", "feedforward"])
+def test_a_large_rotation_in_control_steps_keeps_the_anchor_in_place(method):
+    bench = make_bench()
+    limits = substep_limits(PositionerSpec(), method, (640, 480), J)
+    controller = _controller(method, bench, max_rotation_step_deg=limits["max_rotation_deg"],
+                             max_step_displacement_nm=limits["max_displacement_nm"])
+    step = step_to_angle(controller, 20.0)
+    # 20° about an axis 400 µm away moves the anchor by 139 µm: in one move the linear
+    # positioners (≤ 50 µm a step) cannot follow, nor could the PID see the anchor again.
+    # Feed-forward: chords ≤ 45 µm (0.9 of the linear step), 6.45°; PID: ≤ 38 µm so that the
+    # anchor stays within 0.4 × 480 px of its target, 5.45°. Four steps either way.
+    assert step.substeps == 4
+    assert abs(bench[0].read().rotation_deg - 20.0) < 1e-9
+    assert np.linalg.norm(bench[1].true_px() - TARGET_PX) < 2.0
+    # In one step: the rotary positioner refuses 20°, and the feed-forward's 70 µm
+    # compensation of a 10° step is refused by the linear ones (the PID's eq. 3 moves
+    # only 0.6 of it, ≤ 38 µm per axis here, and follows in more fine steps).
+    with pytest.raises(MotionLimitError, match="maximum step is 10°"):
+        _controller(method, make_bench()).step(20.0)
+    if method == "feedforward":
+        with pytest.raises(MotionLimitError, match="maximum step is 50000 nm"):
+            _controller(method, make_bench()).step(10.0)

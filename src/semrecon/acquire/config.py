@@ -63,7 +63,9 @@ class AcquireConfig:
     finish_partial: bool = option(False, "write the frames acquired so far (after a stop) as "
                                   "a dataset instead of continuing")
     # ---- rotation
-    step_deg: float = option(1.0, "rotation: rotary step between images (degrees)")
+    step_deg: float = option(1.0, "rotation: rotary step between images (degrees); a step "
+                             "the positioners cannot follow in one move is taken in "
+                             "several control steps")
     train_views: int | None = option(None, "rotation: frames marked 'train', evenly spread "
                                      "(default: one in six, NanoNeRF's 60 of 360)")
     control: Literal["pid", "feedforward"] = option(

@@ -26,6 +26,7 @@ __all__ = [
     "calibrate_bench",
     "perpendicular",
     "step_to_angle",
+    "substep_limits",
 ]
 
 #: The rotary positioner's mounting direction, where the axis calibration starts from.
@@ -83,18 +84,62 @@ def calibrate_bench(robot: Nanorobot, sensor: AnchorSensor, target_px, *, calibr
             "start_deg": reading.rotation_deg}
 
 
+#: Share of the linear positioners' maximum step one rotation step may displace the anchor
+#: by: the compensation adds the correction of the estimate's error (≲ 1 µm) to the
+#: displacement. With the paper's 451 µm lever one move follows up to 5.72°.
+COMPENSATION_SHARE = 0.9
+#: Share of the image's smaller side the anchor may leave its target by before the PID's
+#: compensation (eq. 3 observes the anchor after rotating, so it must still be in view).
+IN_VIEW_SHARE = 0.4
+
+
+def substep_limits(spec, method: str, size_px, jacobian_px_per_nm) -> dict[str, float]:
+    """Limits of one control step, for :func:`step_to_angle`'s sub-steps.
+
+    Parameters
+    ----------
+    spec : semrecon.robot.PositionerSpec
+        The positioners' step limits.
+    method : {"pid", "feedforward"}
+    size_px : (int, int)
+        The full frame (width, height).
+    jacobian_px_per_nm : array_like, shape (3, 3)
+        The calibrated J.
+
+    Returns
+    -------
+    dict
+        ``max_rotation_deg`` and ``max_displacement_nm`` (JSON-ready, for the journal, so
+        that a resume or a replay splits the rotations exactly as the acquisition did).
+    """
+    displacement = COMPENSATION_SHARE * spec.linear.max_step_nm
+    if method == "pid":
+        gain = np.linalg.norm(np.asarray(jacobian_px_per_nm, dtype=np.float64)[:2], 2)
+        displacement = min(displacement, IN_VIEW_SHARE * min(size_px) / gain)
+    return {"max_rotation_deg": float(spec.rotary.max_step_deg),
+            "max_displacement_nm": float(displacement)}
+
+
 def build_controller(header: dict[str, Any], robot: Nanorobot, sensor: AnchorSensor, *,
                      method: str, tolerance_px: float,
                      repeatability_nm: float) -> InSituRotationController:
-    """The observer and controller of :func:`calibrate_bench`'s result."""
+    """The observer and controller of :func:`calibrate_bench`'s result.
+
+    The header's ``substep_limits`` (:func:`substep_limits`) bound each control step; a
+    journal written before they existed has none, and its rotations stay in one step.
+    """
     calibration = header["calibration"]
     jacobian = np.asarray(calibration["jacobian_px_per_nm"], dtype=np.float64)
     imaging = AnchorImaging(jacobian, header["reference_px"], header["reference_nm"])
     observer = AnchorObserver(imaging, calibration["axis"], header["reference_nm"],
                               linear_repeatability_nm=repeatability_nm)
+    limits = header.get("substep_limits") or {}
     return InSituRotationController(robot, sensor, observer, header["target_px"],
                                     header["target_nm"], method=method,  # type: ignore[arg-type]
-                                    tolerance_px=tolerance_px)
+                                    tolerance_px=tolerance_px,
+                                    max_rotation_step_deg=limits.get("max_rotation_deg", np.inf),
+                                    max_step_displacement_nm=limits.get("max_displacement_nm",
+                                                                        np.inf))
 
 
 @dataclass(frozen=True)
@@ -104,18 +149,29 @@ class AngleStep:
     coarse_error_px: float
     fine_steps: int
     final: AnchorObservation
+    substeps: int = 1
 
 
 def step_to_angle(controller: InSituRotationController, target_deg: float) -> AngleStep:
     """Rotate to ``target_deg`` (from the current reading) and put the anchor on target.
 
-    At the starting angle there is nothing to rotate: the anchor is observed and fine
-    positioned only.
+    A rotation whose displacement of the anchor the controller's limits do not allow in one
+    move is split into equal control steps (:meth:`InSituRotationController.substeps`),
+    each with its coarse step and fine positioning; the returned coarse error is the last
+    step's, the fine steps are summed. At the starting angle there is nothing to rotate:
+    the anchor is observed and fine positioned only.
     """
-    delta = target_deg - controller.robot.read().rotation_deg
+    start = controller.robot.read().rotation_deg
+    delta = target_deg - start
     if abs(delta) > 1e-9:
-        step = controller.step(delta)
-        return AngleStep(step.coarse_error_px, step.fine_steps, step.final)
+        count = controller.substeps(delta)
+        fine_steps = 0
+        for index in range(1, count + 1):
+            # Aim at the sub-target, not by the nominal increment: rounding cannot add up.
+            step = controller.step(start + delta * index / count
+                                   - controller.robot.read().rotation_deg)
+            fine_steps += step.fine_steps
+        return AngleStep(step.coarse_error_px, fine_steps, step.final, substeps=count)
     observation = controller.observe()
     result = fine_position(controller.robot, controller.sensor, controller.jacobian,
                            controller.target_px, observation,

@@ -37,7 +37,13 @@ from semrecon.acquire.common import (
     stopped,
 )
 from semrecon.acquire.config import AcquireConfig
-from semrecon.acquire.insitu import build_controller, calibrate_bench, perpendicular, step_to_angle
+from semrecon.acquire.insitu import (
+    build_controller,
+    calibrate_bench,
+    perpendicular,
+    step_to_angle,
+    substep_limits,
+)
 from semrecon.acquire.journal import LOG_FOLDER, AcquisitionJournal
 from semrecon.acquire.replay import EventLog, RecordingNanorobot, RecordingSensor
 from semrecon.acquire.sensing import ImageAnchorSensor
@@ -138,6 +144,7 @@ class _RotationSession:
             "coarse_error_px": coarse_px,
             "final_error_px": float(np.linalg.norm(final.uv - controller.target_px)),
             "fine_steps": int(fine_steps),
+            "control_steps": int(step.substeps),
             "tracking_confidence": float(found.confidence),
             "observer_anchor_nm": controller.observer.estimate_nm.tolist(),
             "truth": {"reading": reading_dict(truth), "pose": scan.true_pose.matrix.tolist(),
@@ -218,8 +225,10 @@ def _calibrate(config: AcquireConfig, bench: VirtualBench, journal: AcquisitionJ
     truth = {"jacobian_px_per_nm": bench.camera.jacobian_px_per_nm,
              "axis": bench.geometry.axis, "anchor0_nm": bench.geometry.anchor0_nm}
     calibration["report"] = calibration_report(calibration, truth)
+    limits = substep_limits(bench.spec, config.control, config.size,
+                            calibration["jacobian_px_per_nm"])
     journal.update_header(
-        **result, truth=truth, start_reading=reading_dict(start_reading),
+        **result, truth=truth, substep_limits=limits, start_reading=reading_dict(start_reading),
         start_commanded=reading_dict(start_commanded),
         state=_bench_state(bench, image_sensor, journal), calibration_events=log.take())
 

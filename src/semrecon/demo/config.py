@@ -22,8 +22,9 @@ __all__ = ["PRESETS", "DemoConfig"]
 
 #: Preset values of the fields that default to ``None``. ``full`` and ``quick`` were sized by
 #: runs under the CPU lock on the 2-core machine (their wall times: README and
-#: docs/walkthrough.md). The rotation step stays below 6.36° (see
-#: :func:`_largest_rotation_step_deg`).
+#: docs/walkthrough.md). Their rotation steps (5°) stay below the 5.72° the positioners
+#: follow in one move; larger ones are taken in several control steps
+#: (:func:`semrecon.acquire.insitu.step_to_angle`).
 #:
 #: The micro-cube: depth from a linear path is weak at low magnification — a 47 µm step at
 #: 26.2 mm from the scan pivot changes the trace displacement over the whole path by
@@ -56,29 +57,6 @@ PRESETS: dict[str, dict[str, Any]] = {
         "linear_step_um": 2.0, "linear_frames": 2,
     },
 }
-
-
-def _largest_rotation_step_deg() -> float:
-    """The largest rotary step the demo's acquisition can take (degrees).
-
-    The rotary positioner turns at most ``RotaryAxisSpec.max_step_deg`` a step, and the
-    linear positioners then bring the anchor back: a move of the chord 2 r sin(θ/2), r the
-    anchor's distance from the rotation axis (the paper's 451 µm), of which no axis may move
-    more than ``LinearAxisSpec.max_step_nm``. The chord bounds every axis' share.
-    """
-    import numpy as np
-
-    from semrecon.acquire.config import AcquireConfig
-    from semrecon.robot.positioners import LinearAxisSpec, RotaryAxisSpec
-
-    acquisition = AcquireConfig()
-    axis = np.asarray(acquisition.axis, dtype=np.float64)
-    axis /= np.linalg.norm(axis)
-    anchor = acquisition.anchor0_nm
-    radius_nm = float(np.linalg.norm(anchor - (anchor @ axis) * axis))
-    chord_limit = math.degrees(2.0 * math.asin(min(1.0, LinearAxisSpec().max_step_nm
-                                                   / (2.0 * radius_nm))))
-    return min(RotaryAxisSpec().max_step_deg, chord_limit)
 
 
 @dataclass(frozen=True)
@@ -166,12 +144,6 @@ class DemoConfig:
         span = resolved["rotation_span_deg"]
         if not 0 < span <= 360:
             raise ConfigError(f"rotation_span_deg must lie in (0, 360], got {span!r}.")
-        largest = _largest_rotation_step_deg()
-        if span / views > largest:
-            raise ConfigError(f"rotation_views must be at least {math.ceil(span / largest)} "
-                              f"for a {span:g}° turn (a step of at most {largest:.2f}° keeps "
-                              "the robot's compensating move within its positioners' "
-                              f"maximum step), got {views}.")
         if resolved["linear_count"] < 3:
             raise ConfigError(f"linear_count must be at least 3 (EPI lines need views on "
                               f"both sides of the reference), got {resolved['linear_count']}.")

@@ -20,6 +20,7 @@ from semrecon.robot.control import (
     fine_position,
     fine_positioning_move,
     rotation_feedforward,
+    rotation_substeps,
 )
 from semrecon.robot.feedback import AnchorImaging, GeometricAnchorSensor
 from semrecon.robot.kinematics import (
@@ -82,4 +83,5 @@ __all__ = [
     "kinematics_step",
     "rotate_about_line",
     "rotation_feedforward",
+    "rotation_substeps",
 ]

@@ -39,6 +39,7 @@ __all__ = [
     "fine_position",
     "fine_positioning_move",
     "rotation_feedforward",
+    "rotation_substeps",
 ]
 
 CONTROL_METHODS = ("pid", "feedforward")
@@ -111,6 +112,48 @@ def rotation_feedforward(axis, delta_deg: float, anchor_nm, linear_reading_nm) -
     rotation = rotation_about_axis(axis, np.deg2rad(delta_deg))
     arm = np.asarray(anchor_nm, dtype=np.float64) - np.asarray(linear_reading_nm, dtype=float)
     return -(rotation - np.eye(3)) @ arm
+
+
+def rotation_substeps(delta_deg: float, axis, arm_nm, *, max_rotation_deg: float,
+                      max_displacement_nm: float) -> int:
+    """How many equal control steps a rotation by ``delta_deg`` must be split into.
+
+    NanoNeRF Sec. III-B: "even small rotation angles can result in significant unexpected
+    displacement of the sample … the nanorobot employs several control steps to maintain
+    sample's in-situ". Rotating by δ about f moves a point at distance r from the axis by
+    the chord 2 r sin(|δ|/2) (eq. 1); each step must stay within the rotary positioner's
+    step limit and move the anchor by at most ``max_displacement_nm`` (what the linear
+    compensation can follow in one move and the image still holds).
+
+    Parameters
+    ----------
+    delta_deg : float
+        The whole rotation (degrees).
+    axis : array_like, shape (3,)
+        Unit rotation axis f.
+    arm_nm : array_like, shape (3,)
+        The anchor relative to a point on the axis (nm); only its part perpendicular to f,
+        the misalignment r, matters.
+    max_rotation_deg, max_displacement_nm : float
+        Limits per step (``inf`` for none).
+
+    Returns
+    -------
+    int
+        The number of steps, ≥ 1.
+    """
+    angle = abs(float(delta_deg))
+    if angle == 0.0:
+        return 1
+    axis = np.asarray(axis, dtype=np.float64)
+    arm = np.asarray(arm_nm, dtype=np.float64)
+    radius = float(np.linalg.norm(arm - (arm @ axis) * axis))
+    largest = float(max_rotation_deg)
+    if 2.0 * radius > max_displacement_nm:
+        largest = min(largest, float(np.degrees(2.0 * np.arcsin(max_displacement_nm
+                                                                 / (2.0 * radius)))))
+    # The tolerance keeps a rotation of exactly the limit in one step despite rounding.
+    return max(1, int(np.ceil(angle / largest - 1e-9)))
 
 
 @dataclass(frozen=True)
@@ -221,13 +264,17 @@ class InSituRotationController:
     after_coarse : callable, optional
         Called with no argument right after the coarse step (a benchmark reads the true
         error there).
+    max_rotation_step_deg, max_step_displacement_nm : float
+        Limits of one control step for :meth:`substeps` (default: none).
     """
 
     def __init__(self, robot: Nanorobot, sensor: AnchorSensor, observer: AnchorObserver,
                  target_px, target_nm, *, method: Literal["pid", "feedforward"] = "pid",
                  gains: PidGains | None = None, tolerance_px: float = 2.0,
                  max_fine_steps: int = 20,
-                 after_coarse: Callable[[], None] | None = None) -> None:
+                 after_coarse: Callable[[], None] | None = None,
+                 max_rotation_step_deg: float = np.inf,
+                 max_step_displacement_nm: float = np.inf) -> None:
         if method not in CONTROL_METHODS:
             raise ConfigError(f"method must be one of {CONTROL_METHODS}, got {method!r}.")
         self.robot = robot
@@ -240,6 +287,8 @@ class InSituRotationController:
         self.tolerance_px = float(tolerance_px)
         self.max_fine_steps = int(max_fine_steps)
         self.after_coarse = after_coarse
+        self.max_rotation_step_deg = float(max_rotation_step_deg)
+        self.max_step_displacement_nm = float(max_step_displacement_nm)
 
     @property
     def jacobian(self) -> np.ndarray:
@@ -255,6 +304,17 @@ class InSituRotationController:
         after = self.robot.rotate(delta_deg)
         self.observer.predict_rotation(after.rotation_deg - before.rotation_deg,
                                        before.position_nm)
+
+    def substeps(self, delta_deg: float) -> int:
+        """Control steps a rotation by ``delta_deg`` needs (:func:`rotation_substeps`).
+
+        The misalignment is the observer's: its anchor estimate relative to the axis
+        through the current linear reading.
+        """
+        arm = self.observer.estimate_nm - self.robot.read().position_nm
+        return rotation_substeps(delta_deg, self.observer.axis, arm,
+                                 max_rotation_deg=self.max_rotation_step_deg,
+                                 max_displacement_nm=self.max_step_displacement_nm)
 
     def observe(self) -> AnchorObservation:
         """Scan where the observer expects the anchor, track it and fuse the result."""
