@@ -119,3 +119,40 @@ def test_all_black_frame_and_empty_mask_are_refused(tmp_path, capsys):
                  str(empty), "--no-track"]) == 1
     assert f"frame 0: user mask '{empty}' is empty" in capsys.readouterr().err
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_preprocess_of_a_circle_registered_series_locates_the_circle_again(tmp_path):
+    from tests.preprocess.test_registration import grain_scene
+
+    camera = AffineCamera.from_pixel_size(100.0, 720, 600)
+    t0 = default_t0_nm(camera)
+    drift = [(0.0, 0.0), (-24.4, 1.7), (-50.0, 0.9)]
+    images = np.stack([grain_scene((420.0 + du, 300.0 + dv), seed=k)
+                       for k, (du, dv) in enumerate(drift)])
+    frames = [Frame(image=f"images/{i:03d}.png", pose=rotation_series_pose(t, [0, 1, 0], t0),
+                    pixel_size_nm=100.0, tilt_deg=t) for i, t in enumerate((-3.0, 0.0, 3.0))]
+    write_dataset(Dataset(kind="tilt", camera=camera, frames=frames, rotation_axis=[0, 1, 0],
+                          t0_nm=t0), tmp_path / "tilt", images=images)
+    assert main(["register", str(tmp_path / "tilt"), "--out", str(tmp_path / "reg"),
+                 "--locate", "circle", "--follow-anchor", "480", "480"]) == 0
+    # No --locate: as the input was registered. A template of the surface at the centre
+    # would follow the surface, not the outline.
+    assert main(["preprocess", str(tmp_path / "reg"), "--out", str(tmp_path / "pre"),
+                 "--denoise", "nlm_vst"]) == 0
+    out = read_dataset(tmp_path / "pre")
+    record = out.metadata["preprocess"]
+    assert record["config"]["locate"] == "circle"
+    assert record["previous"]["config"]["follow_anchor"] == [480, 480]
+    steps = [(r["step_du_px"], r["step_dv_px"]) for r in record["previous"]["drift"]]
+    assert steps[1] == pytest.approx((-24.4, 1.7), abs=0.6)
+    registered = read_dataset(tmp_path / "reg")
+    rows, cols = np.mgrid[0:480, 0:480]
+    for index, (frame, before) in enumerate(zip(out.frames, registered.frames, strict=True)):
+        # found again, in the denoised crop, where the registration centred it
+        assert frame.anchor_px == pytest.approx(before.anchor_px, abs=0.3)
+        # the grain's mask: Canny within the outline's disc, not the debris around it
+        u0, v0 = before.extra["preprocess"]["crop_box"][:2]
+        truth = np.hypot(cols - (420.0 + drift[index][0] - u0),
+                         rows - (300.0 + drift[index][1] - v0)) <= 180.0
+        mask = cv2.imread(str(out.path_of(frame.mask)), 0) > 0
+        assert mask_iou(mask, truth) > 0.97

@@ -71,9 +71,10 @@ class PreprocessConfig:
     reference: int | None = option(
         None, "frame the anchor search starts from; default 0 (rotation) or the middle (tilt)",
         metavar="K")
-    locate: Literal["template", "circle"] = option(
-        "template", "how the anchor is found: a tracked template, or the centre of a round "
-        "specimen's outline (pollen, beads)")
+    locate: Literal["template", "circle"] | None = option(
+        None, "how the anchor is found: a tracked template, or the centre of a round "
+        "specimen's outline (pollen, beads); default: as the input was registered "
+        "(`semrecon register`), else template")
     crop: tuple[int, int, int, int] | None = option(
         None, "crop every frame to this box (px)", metavar=("U0", "V0", "W", "H"))
     follow_anchor: tuple[int, int] | None = option(
@@ -86,7 +87,7 @@ class PreprocessConfig:
     def __post_init__(self) -> None:
         for name, allowed in (("denoise", DENOISE_METHODS),
                               ("segment", ("canny", "threshold", "none")),
-                              ("locate", ("template", "circle"))):
+                              ("locate", ("template", "circle", None))):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {allowed}, got "
                                   f"{getattr(self, name)!r}.")
@@ -154,6 +155,22 @@ def _reference(config: PreprocessConfig, dataset: Dataset) -> int:
     return len(dataset) // 2 if dataset.kind == "tilt" else 0
 
 
+def _resolve_locate(config: PreprocessConfig, dataset: Dataset) -> PreprocessConfig:
+    """``locate=None``: the method that registered the input, else a tracked template.
+
+    A series registered on a round specimen's outline (``--locate circle``) has the outline's
+    centre as its anchor; a template of the surface there would follow the surface instead,
+    which under tilt moves across the outline (on the pollen grain ~20 px per 3°), and lose it.
+    """
+    if config.locate is not None:
+        return config
+    earlier = dataset.metadata.get("preprocess") or {}
+    method = (earlier.get("config") or {}).get("locate")
+    if not (earlier.get("config") or {}).get("track") or method not in ("template", "circle"):
+        method = "template"
+    return replace(config, locate=method)
+
+
 def _locate_anchors(config, dataset, images, tracking):
     """Per-frame anchors (N, 2) and per-frame diagnostics, or the recorded ones."""
     recorded = [f.anchor_px for f in dataset.frames]
@@ -170,7 +187,35 @@ def _locate_anchors(config, dataset, images, tracking):
     return anchors, registration.details
 
 
-def _masks(config, dataset, images):
+#: Margin of the outline's disc beyond the fitted radius, in RMS residuals of the outline
+#: points (the pollen grain's reticulate rim: 6–7 px), at least ``OUTLINE_MARGIN_PX``.
+OUTLINE_MARGIN_RMS = 3.0
+OUTLINE_MARGIN_PX = 8.0
+
+
+def _outline_regions(config, anchors, details, shape) -> list[tuple[np.ndarray, int] | None]:
+    """Where a round specimen can be: the disc of its fitted outline (``locate="circle"``).
+
+    Canny on the textured, debris-strewn substrate beside a pollen grain keeps substrate and
+    drops the grain's shadowed rim; within this region, whose outline closes the contours
+    as a drawn mask does, it keeps the grain alone, and the boundary is re-thresholded at
+    the half maximum across the margin (``docs/preprocessing.md``). Per frame: the region
+    and that band's half-width (px), or ``None``.
+    """
+    regions: list[tuple[np.ndarray, int] | None] = [None] * len(details)
+    if config.locate != "circle" or not config.track:
+        return regions
+    rows, cols = np.mgrid[0:shape[0], 0:shape[1]]
+    for index, (anchor, info) in enumerate(zip(anchors, details, strict=True)):
+        if anchor is None or "radius_px" not in info:
+            continue
+        margin = max(OUTLINE_MARGIN_PX, OUTLINE_MARGIN_RMS * info["rms_px"])
+        disc = np.hypot(cols - anchor[0], rows - anchor[1]) <= info["radius_px"] + margin
+        regions[index] = (disc, int(np.ceil(margin)) + 2)
+    return regions
+
+
+def _masks(config, dataset, images, regions):
     user_mask = _user_masks(config.mask, dataset)
     masks = []
     for index in progress(range(len(images)), desc="segmenting", unit="frame"):
@@ -185,10 +230,14 @@ def _masks(config, dataset, images):
         automatic = None
         if config.segment != "none":
             # The user's region also closes contours (the paper's manual step, Sec. II-B).
+            region, band = user, 2
+            if regions[index] is not None:
+                disc, band = regions[index]
+                region = disc if user is None else disc & user
             automatic = segment_foreground(images[index], method=config.segment,
                                            sigma_px=config.segment_sigma_px,
                                            closing_radius_px=config.closing_radius_px,
-                                           region=user, frame=index)
+                                           region=region, refine_band_px=band, frame=index)
         if user is None:
             masks.append(automatic)
             continue
@@ -287,6 +336,7 @@ def preprocess_dataset(
     """
     config = config or PreprocessConfig()
     dataset = source if isinstance(source, Dataset) else read_dataset(source)
+    config = _resolve_locate(config, dataset)
     out = Path(out)
     if dataset.root is not None and out.resolve() == Path(dataset.root).resolve():
         raise ConfigError(f"the output folder '{out}' is the input dataset; preprocessing "
@@ -301,7 +351,8 @@ def preprocess_dataset(
               for i, image in enumerate(progress(originals, desc="denoising", unit="frame"))]
     sigma_after = [estimate_noise_sigma(image) for image in images]
     anchors, details = _locate_anchors(config, dataset, images, tracking)
-    masks = _masks(config, dataset, images)
+    masks = _masks(config, dataset, images,
+                   _outline_regions(config, anchors, details, images[0].shape))
     if config.null_background:
         images = [image if mask is None else null_background(image, mask)
                   for image, mask in zip(images, masks, strict=True)]
@@ -347,6 +398,8 @@ def preprocess_dataset(
         "config": _jsonable(dataclasses.asdict(config)),
         "tracking": None if tracking is None else _jsonable(dataclasses.asdict(tracking)),
         "drift": drift,
+        # A registered input's record (its drift in the original frames) is kept.
+        "previous": dataset.metadata.get("preprocess"),
     }}
     record = replace(dataset, camera=camera, frames=tuple(frames), root=None,
                      metadata=metadata)

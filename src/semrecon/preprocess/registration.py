@@ -18,8 +18,13 @@ Two ways to find the anchor:
     feature would shift by parallax (R·ΔT: ~20 px per 3° for a 25 µm grain at 56 nm/px),
     but under the affine projection the centre of a sphere projects to the centre of its
     outline. Found per frame by a Hough circle on a 4× reduced image, refined by a robust
-    least-squares circle (Kåsa) through the boundary of the textured region (local
-    standard deviation above Otsu's level) within ±4 % of the radius.
+    least-squares circle (Kåsa) through the outline's edge on 720 radial profiles: on each,
+    the outermost edge at least half as strong as the profile's strongest within ±20 % of
+    the radius. Edges are local, so the fit does not depend on what else the field holds:
+    on the pollen series it gives the same centre in a full frame and in a 1200 px crop of
+    it to 0.2 px, where the boundary of the textured region (local standard deviation
+    above Otsu's level, the first version) moved by up to 9 px and took the debris field
+    above the grain in (``docs/preprocessing.md``).
 """
 
 from __future__ import annotations
@@ -30,7 +35,6 @@ from typing import Literal
 import cv2
 import numpy as np
 from scipy import ndimage
-from skimage import filters
 
 from semrecon.core.errors import ConfigError, SemreconError, ShapeError
 from semrecon.preprocess.crop import anchor_centred_box
@@ -64,11 +68,11 @@ class CircleFit:
         Centre (px).
     radius_px : float
     rms_px : float
-        RMS distance of the boundary points used from the circle.
+        RMS distance of the outline points used from the circle.
     points : int
-        Boundary points used.
+        Outline points used (one per radial profile at most).
     coverage : float
-        Fraction of the circumference (5° sectors) that has boundary points.
+        Fraction of the circumference (5° sectors) that has outline points.
     """
 
     centre_uv: tuple[float, float]
@@ -110,19 +114,60 @@ def _kasa_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     return float(cx), float(cy), float(np.sqrt(max(c + cx * cx + cy * cy, 0.0)))
 
 
-def _disk(radius: int) -> np.ndarray:
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+#: Radial profiles of the outline fit, how far they reach (fraction of the radius) and the
+#: smoothing they are read on (px).
+OUTLINE_RAYS = 720
+OUTLINE_REACH = 0.2
+OUTLINE_SMOOTH_PX = 2.0
 
 
-def fit_round_outline(image, *, texture_window_px: int = 25, min_radius_fraction: float = 0.1,
+def _outline_points(smooth: np.ndarray, centre, radius: float) -> np.ndarray:
+    """(M, 2) outline points: on each radial profile the outermost strong edge.
+
+    An edge is a peak of |d I / d r| at least half the profile's strongest (either sign: a
+    bright grain on a dark substrate or the reverse), sub-pixel by a parabola through the
+    peak; samples outside the image count as no edge.
+    """
+    angles = np.linspace(0.0, 2.0 * np.pi, OUTLINE_RAYS, endpoint=False)
+    radii = np.arange((1 - OUTLINE_REACH) * radius, (1 + OUTLINE_REACH) * radius, 0.5)
+    u = centre[0] + np.cos(angles)[:, None] * radii[None]
+    v = centre[1] + np.sin(angles)[:, None] * radii[None]
+    height, width = smooth.shape
+    inside = (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+    profiles = ndimage.map_coordinates(smooth, [v, u], order=1, mode="nearest")
+    strength = np.abs(np.gradient(profiles, axis=1)) * inside
+    points = []
+    for ray in range(OUTLINE_RAYS):
+        line = strength[ray]
+        strongest = line.max()
+        if strongest <= 0:
+            continue
+        j = int(np.nonzero(line >= 0.5 * strongest)[0].max())
+        while j > 0 and line[j - 1] > line[j]:  # inwards to that edge's peak
+            j -= 1
+        offset = 0.0
+        if 0 < j < len(line) - 1:
+            a, b, c = line[j - 1], line[j], line[j + 1]
+            curvature = a - 2.0 * b + c
+            offset = 0.5 * (a - c) / curvature if curvature < 0 else 0.0
+        r = radii[j] + 0.5 * offset
+        points.append((centre[0] + np.cos(angles[ray]) * r,
+                       centre[1] + np.sin(angles[ray]) * r))
+    return np.array(points).reshape(-1, 2)
+
+
+def fit_round_outline(image, *, min_radius_fraction: float = 0.1,
                       max_radius_fraction: float = 0.5, frame: int | None = None) -> CircleFit:
-    """Centre and radius of the largest round, textured object in an SEM image.
+    """Centre and radius of the largest round object in an SEM image.
+
+    A Hough circle on a 4× reduced image gives the start; then, four times, the outline
+    points on radial profiles about the current circle (:func:`_outline_points`) are fitted
+    by a least-squares circle (Kåsa) that drops points more than 2.5 robust standard
+    deviations (at least 1 px) off it.
 
     Parameters
     ----------
     image : array_like, shape (H, W)
-    texture_window_px : int
-        Window of the local standard deviation that tells texture from substrate (px).
     min_radius_fraction, max_radius_fraction : float
         Radius search range as fractions of the image's smaller side.
 
@@ -149,26 +194,24 @@ def fit_round_outline(image, *, texture_window_px: int = 25, min_radius_fraction
     if circles is None:
         raise RegistrationError(f"{where}: no round specimen was found (Hough transform).")
     cx, cy, radius = (float(c) * factor for c in circles[0][0])
-    # Boundary of the textured region: the specimen's outline against a smooth substrate.
-    smooth = cv2.GaussianBlur(image, (0, 0), 1.5)
-    window = (texture_window_px, texture_window_px)
-    mean, mean_sq = cv2.boxFilter(smooth, -1, window), cv2.boxFilter(smooth * smooth, -1, window)
-    log_std = np.log(np.sqrt(np.maximum(mean_sq - mean * mean, 1e-12)))
-    textured = (log_std > filters.threshold_otsu(log_std)).astype(np.uint8)
-    textured = cv2.morphologyEx(textured, cv2.MORPH_CLOSE, _disk(10))
-    textured = ndimage.binary_fill_holes(textured).astype(np.uint8)
-    rows, cols = np.nonzero(textured - cv2.erode(textured, _disk(1)))
-    xs, ys = cols.astype(np.float64), rows.astype(np.float64)
-    selected = np.zeros(len(xs), dtype=bool)
-    for iteration in range(6):
-        tolerance = 0.1 if iteration < 2 else 0.04
-        selected = np.abs(np.hypot(xs - cx, ys - cy) - radius) < tolerance * radius
-        if np.count_nonzero(selected) < 20:
+    smooth = ndimage.gaussian_filter(image.astype(np.float64), OUTLINE_SMOOTH_PX)
+    for _ in range(4):
+        points = _outline_points(smooth, (cx, cy), radius)
+        if len(points) < 20:
             raise RegistrationError(f"{where}: the round specimen's outline was not found "
-                                    "(too few boundary points near the Hough circle).")
-        cx, cy, radius = _kasa_circle(xs[selected], ys[selected])
-    residual = np.hypot(xs[selected] - cx, ys[selected] - cy) - radius
-    angles = np.degrees(np.arctan2(ys[selected] - cy, xs[selected] - cx))
+                                    "(fewer than 20 edge points about the Hough circle).")
+        selected = np.ones(len(points), dtype=bool)
+        for _ in range(5):
+            cx, cy, radius = _kasa_circle(points[selected, 0], points[selected, 1])
+            residual = np.hypot(points[:, 0] - cx, points[:, 1] - cy) - radius
+            kept = residual[selected]
+            scale = 1.4826 * float(np.median(np.abs(kept - np.median(kept))))
+            selected = np.abs(residual) < 2.5 * max(scale, 1.0)
+            if np.count_nonzero(selected) < 20:
+                raise RegistrationError(f"{where}: the round specimen's outline was not "
+                                        "found (fewer than 20 edge points agree on a circle).")
+    residual = np.hypot(points[selected, 0] - cx, points[selected, 1] - cy) - radius
+    angles = np.degrees(np.arctan2(points[selected, 1] - cy, points[selected, 0] - cx))
     coverage = len(np.unique(np.floor(angles / 5.0))) / 72.0
     return CircleFit((cx, cy), radius, float(np.sqrt(np.mean(residual ** 2))),
                      int(np.count_nonzero(selected)), float(coverage))

@@ -262,6 +262,7 @@ def segment_foreground(
     min_component_fraction: float = 0.05,
     refine_boundary: bool = True,
     region: np.ndarray | None = None,
+    refine_band_px: int = 2,
     frame: int | None = None,
 ) -> np.ndarray:
     """Foreground (specimen) mask of one SEM image.
@@ -288,6 +289,9 @@ def segment_foreground(
         Where the specimen may be (the user's mask): edges outside it are dropped and its
         outline closes contours like the image border does, so a specimen on a textured
         substrate is filled within the drawn region.
+    refine_band_px : int
+        Half-width of the band about the boundary that ``refine_boundary`` re-thresholds
+        (px): wider where a region's outline lies further from the specimen's edge.
     frame : int, optional
         Names the frame in error messages.
 
@@ -350,7 +354,7 @@ def segment_foreground(
     if refine_boundary and mask.any():
         # On the image itself: any smoothing widens the rim and moves the half maximum out
         # (measured on the simulated cantilever; denoise first where noise is heavy).
-        mask = _refine_boundary(image.astype(np.float64), mask, 2,
+        mask = _refine_boundary(image.astype(np.float64), mask, int(refine_band_px),
                                 clip=_saturation_level(image))
         if region is not None:
             mask &= region
