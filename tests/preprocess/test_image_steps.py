@@ -274,3 +274,30 @@ def test_boundary_of_a_saturated_rim_is_not_pushed_out_by_the_blur():
         assert aware >= least
         if brightness > 1:
             assert aware >= half_max + 0.02
+
+
+def test_boundary_band_by_distances_is_the_band_of_disks():
+    """The half-maximum band from Euclidean distances equals the one from disk erosion and
+    dilation (outside the image counting as background), for masks touching the border."""
+    from skimage import morphology
+
+    from semrecon.preprocess.segment import _refine_boundary
+
+    def by_disks(image, mask, band):
+        near, far = morphology.disk(band), morphology.disk(3 * band)
+        eroded, dilated = ndimage.binary_erosion(mask, near), ndimage.binary_dilation(mask, near)
+        outside = ndimage.binary_dilation(mask, far) & ~dilated
+        background = float(np.median(image[outside]))
+        peak = ndimage.maximum_filter(np.where(dilated, image, -np.inf), size=5)
+        refined = mask.copy()
+        band_pixels = dilated & ~eroded
+        refined[band_pixels] = image[band_pixels] > (0.5 * (peak + background))[band_pixels]
+        return ndimage.binary_fill_holes(refined)
+
+    rng = np.random.default_rng(1)
+    for k in range(4):
+        mask = ndimage.gaussian_filter(rng.normal(size=(120, 160)), 8) > 0.005 * (k - 2)
+        mask[:, :3] |= k % 2 == 1
+        image = mask * 0.6 + 0.3 + rng.normal(0, 0.05, mask.shape)
+        for band in (1, 2, 6):
+            assert np.array_equal(_refine_boundary(image, mask, band), by_disks(image, mask, band))

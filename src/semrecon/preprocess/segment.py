@@ -229,9 +229,15 @@ def _refine_boundary(smoothed: np.ndarray, mask: np.ndarray, band_px: int,
     for B = clip hardly any is. The level therefore runs from the half maximum to the clip
     level with the share of the window's above-half pixels that are saturated (0 … 1).
     """
-    near, far = morphology.disk(band_px), morphology.disk(3 * band_px)
-    eroded, dilated = ndimage.binary_erosion(mask, near), ndimage.binary_dilation(mask, near)
-    outside = ndimage.binary_dilation(mask, far) & ~dilated
+    # Erosion and dilation by disks of radius band_px and 3·band_px (outside the image
+    # counting as background), as Euclidean distances: the same pixels, at a cost that does
+    # not grow with the band (a 20 px band took 5.5 s on a 1200² frame with the disks).
+    if not mask.any():
+        return mask
+    to_background = ndimage.distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1]
+    to_mask = ndimage.distance_transform_edt(~mask)
+    eroded, dilated = to_background > band_px, to_mask <= band_px
+    outside = (to_mask <= 3 * band_px) & ~dilated
     if not outside.any() or not eroded.any():
         return mask
     background = float(np.median(smoothed[outside]))
