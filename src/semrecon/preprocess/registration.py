@@ -22,7 +22,7 @@ Two ways to find the anchor:
     the outermost edge at least half as strong as the profile's strongest within ±20 % of
     the radius. Edges are local, so the fit does not depend on what else the field holds:
     on the pollen series it gives the same centre in a full frame and in a 1200 px crop of
-    it to 0.01 px, where the boundary of the textured region (local standard deviation
+    it to 0.05 px, where the boundary of the textured region (local standard deviation
     above Otsu's level, the first version) moved by up to 12.8 px and took the debris field
     above the grain in (``docs/preprocessing.md``).
 """
