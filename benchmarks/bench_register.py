@@ -29,6 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from semrecon.preprocess.crop import anchor_centred_box
 from semrecon.preprocess.denoise import denoise_image
 from semrecon.preprocess.registration import fit_round_outline
 from semrecon.sem.readers import import_sem_files
@@ -62,14 +63,10 @@ def main() -> None:
         images = [np.asarray(dataset.load_image(i), dtype=np.float32)
                   for i in range(len(dataset))]
     fits = [fit_round_outline(image, frame=i) for i, image in enumerate(images)]
-    half = args.crop // 2
     rows = []
     for index, (image, fit) in enumerate(zip(images, fits, strict=True)):
-        u0 = round(fit.centre_uv[0]) - half
-        v0 = round(fit.centre_uv[1]) - half
-        if u0 < 0 or v0 < 0 or u0 + args.crop > image.shape[1] or v0 + args.crop > image.shape[0]:
-            raise SystemExit(f"frame {index}: a {args.crop} px box round the grain leaves the "
-                             "image; pass a smaller --crop.")
+        u0, v0, _, _ = anchor_centred_box(fit.centre_uv, (args.crop, args.crop),
+                                          (image.shape[1], image.shape[0]), frame=index)
         cropped = fit_round_outline(image[v0:v0 + args.crop, u0:u0 + args.crop], frame=index)
         denoised = fit_round_outline(denoise_image(image, method=args.denoise, frame=index),
                                      frame=index)
