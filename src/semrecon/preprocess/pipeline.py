@@ -164,9 +164,9 @@ def _resolve_locate(config: PreprocessConfig, dataset: Dataset) -> PreprocessCon
     """
     if config.locate is not None:
         return config
-    earlier = dataset.metadata.get("preprocess") or {}
-    method = (earlier.get("config") or {}).get("locate")
-    if not (earlier.get("config") or {}).get("track") or method not in ("template", "circle"):
+    earlier = (dataset.metadata.get("preprocess") or {}).get("config") or {}
+    method = earlier.get("locate")
+    if not earlier.get("track") or method not in ("template", "circle"):
         method = "template"
     return replace(config, locate=method)
 
