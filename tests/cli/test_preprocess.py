@@ -156,3 +156,52 @@ def test_preprocess_of_a_circle_registered_series_locates_the_circle_again(tmp_p
                          rows - (300.0 + drift[index][1] - v0)) <= 180.0
         mask = cv2.imread(str(out.path_of(frame.mask)), 0) > 0
         assert mask_iou(mask, truth) > 0.97
+
+
+def _cantilever_dataset(root, anchors, *, record=True):
+    """Three views of the textured, noisy cantilever, 20° apart, the anchor displaced by
+    ``anchors`` while every frame records the image centre (the robot's prior)."""
+    from semrecon.core import PAPER_JACOBIAN_PX_PER_NM
+    from semrecon.geometry import PAPER_ROTATION_AXIS
+    from semrecon.sem import SemSettings, get_specimen, render_view
+    from semrecon.sem.specimens import specimen_record
+
+    size = 96
+    camera = AffineCamera(PAPER_JACOBIAN_PX_PER_NM, size, size)
+    t0 = default_t0_nm(camera)
+    specimen = get_specimen("cantilever", seed=3)
+    centre = (size - 1) / 2
+    frames, images = [], []
+    for index, (du, dv) in enumerate(anchors):
+        pose = rotation_series_pose(20.0 * index, PAPER_ROTATION_AXIS, t0)
+        images.append(render_view(specimen, camera, pose, anchor_px=(centre + du, centre + dv),
+                                  settings=SemSettings(), rng=index).image)
+        frames.append(Frame(image=f"images/{index:03d}.png", pose=pose,
+                            pixel_size_nm=camera.pixel_size_nm, angle_deg=20.0 * index,
+                            anchor_px=(centre, centre)))
+    write_dataset(Dataset(kind="rotation", camera=camera, frames=frames,
+                          rotation_axis=PAPER_ROTATION_AXIS, t0_nm=t0,
+                          specimen=specimen_record(specimen) if record else None,
+                          metadata={"sem_settings": SemSettings().to_dict()}),
+                  root, images=np.stack(images))
+    return np.array(anchors) + centre
+
+
+def test_preprocess_locates_the_anchor_on_the_specimen_model(tmp_path, capsys):
+    truth = _cantilever_dataset(tmp_path / "in", [(0.0, 0.0), (1.4, -0.7), (-1.1, 1.6)])
+    assert main(["preprocess", str(tmp_path / "in"), "--out", str(tmp_path / "out"),
+                 "--locate", "model", "--segment", "none"]) == 0
+    out = read_dataset(tmp_path / "out")
+    found = np.array([f.anchor_px for f in out.frames])
+    # Measured: 0.19 px per axis at most; the template tracker with its default (affine)
+    # refinement is 10.4 px off by the third frame.
+    assert np.abs(found - truth).max() < 0.3
+    assert out.metadata["preprocess"]["config"]["locate"] == "model"
+    assert all(f.extra["preprocess"]["confidence"] > 0.9 for f in out.frames)
+    # Without a specimen record the model must be named; the sentence says how.
+    _cantilever_dataset(tmp_path / "bare", [(0.0, 0.0)], record=False)
+    assert main(["preprocess", str(tmp_path / "bare"), "--out", str(tmp_path / "b"),
+                 "--locate", "model"]) == 1
+    assert "records none; name a model (--model NAME" in capsys.readouterr().err
+    assert main(["preprocess", str(tmp_path / "bare"), "--out", str(tmp_path / "b"),
+                 "--locate", "model", "--model", "cantilever", "--segment", "none"]) == 0

@@ -14,8 +14,10 @@ from semrecon.core import PAPER_JACOBIAN_PX_PER_NM, AffineCamera
 from semrecon.geometry import PAPER_ROTATION_AXIS, default_t0_nm, rotation_series_pose
 from semrecon.preprocess import TrackingConfig, track_series
 from semrecon.preprocess.denoise import denoise_nlm
+from semrecon.preprocess.model_tracking import model_specimen, render_model_views, track_with_model
 from semrecon.preprocess.segment import mask_iou, segment_foreground
 from semrecon.sem import SemSettings, frame_rng, get_specimen, render_view
+from semrecon.sem.specimens import specimen_record
 
 SIZE, VIEWS, STEP_DEG, SEED = 128, 18, 20.0, 11
 
@@ -65,22 +67,27 @@ def test_corner_tracking_follows_the_apex_where_template_alignment_drifts(series
     assert _tracking_rms(denoised, anchors, "affine") >= 3 * corner
 
 
-@pytest.mark.xfail(reason="issue 5 target NOT met: corner tracking measures 0.30-0.31 px RMS "
-                          "here (0.35 px over a 1 deg full turn; 0.31 px on the noise-free "
-                          "twins, so noise is not the limit). The texture moves the visible "
-                          "apex: on unblurred 16x renders (bench_preprocess --cases apex) its "
-                          "extreme point lies 0.22-0.31 px beyond the anchor and its edge "
-                          "lines meet 0.85 px RMS away; the corner's ~0.5 px inward blur pull "
-                          "(0.49 px on the smooth tip) partly cancels that, so on other texture "
-                          "realisations (--specimen-seed 1-6) it is 0.30-0.44 px. Worse: "
-                          "intersected silhouette lines 0.45 px, a blurred-wedge fit 0.66 px, "
-                          "clipped pixels left out of the corner 0.57 px, lines moved by an "
-                          "offset calibrated on the first image 0.34-0.44 px (exact masks). "
-                          "docs/preprocessing.md. Strict: once the target is met, XPASS fails "
-                          "the suite and the marker comes off.", strict=True)
 def test_anchor_tracking_meets_the_issue_target(series):
+    # Issue 5's target, met by aligning each frame with a render of the untextured model at
+    # its pose (the robot's rotation): the whole view pins the anchor down, where the
+    # corner refinement is held at 0.30-0.44 px by the texture moving the visible apex
+    # (docs/preprocessing.md). Measured: 0.09 px RMS (intensity), 0.12 px (silhouettes);
+    # corner 0.305 px. The renders use the data's SE settings; with a wrong SE model the
+    # intensity comparison gives 0.13-0.38 px (bench_preprocess --cases model).
     _, denoised, anchors = series
-    assert _tracking_rms(denoised, anchors, "corner") <= 0.3
+    camera = AffineCamera(PAPER_JACOBIAN_PX_PER_NM, SIZE, SIZE)
+    t0 = default_t0_nm(camera)
+    poses = [rotation_series_pose(k * STEP_DEG, PAPER_ROTATION_AXIS, t0) for k in range(VIEWS)]
+    model = model_specimen(specimen_record(get_specimen("cantilever")))
+    references = render_model_views(model, camera, poses)
+    centre = np.full((VIEWS, 2), (SIZE - 1) / 2)
+    rms = {}
+    for compare in ("intensity", "silhouette"):
+        found = np.array([r.uv for r in track_with_model(denoised, references, centre,
+                                                         compare=compare)])
+        rms[compare] = float(np.sqrt(np.mean(np.sum((found[1:] - anchors[1:]) ** 2, axis=1))))
+    assert rms["intensity"] <= 0.3 and rms["silhouette"] <= 0.3
+    assert rms["intensity"] <= 0.5 * _tracking_rms(denoised, anchors, "corner")
 
 
 def test_nlm_raises_psnr_against_the_noise_free_twin(series):

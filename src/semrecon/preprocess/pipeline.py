@@ -32,6 +32,12 @@ from semrecon.core.records import AffineCamera, Dataset
 from semrecon.preprocess.averaging import average_frames
 from semrecon.preprocess.crop import check_crop_box, crop_anchor, crop_camera, crop_image
 from semrecon.preprocess.denoise import DENOISE_METHODS, denoise_image, estimate_noise_sigma
+from semrecon.preprocess.model_tracking import (
+    MODEL_COMPARISONS,
+    model_specimen,
+    render_model_views,
+    track_with_model,
+)
 from semrecon.preprocess.registration import drift_table, register_series, registered_boxes
 from semrecon.preprocess.segment import (
     SegmentationError,
@@ -39,6 +45,8 @@ from semrecon.preprocess.segment import (
     null_background,
     segment_foreground,
 )
+from semrecon.sem import SemSettings
+from semrecon.sem.specimens import parse_overrides
 from semrecon.tracking import TrackingConfig
 
 __all__ = ["PreprocessConfig", "PreprocessResult", "preprocess_dataset"]
@@ -71,10 +79,20 @@ class PreprocessConfig:
     reference: int | None = option(
         None, "frame the anchor search starts from; default 0 (rotation) or the middle (tilt)",
         metavar="K")
-    locate: Literal["template", "circle"] | None = option(
-        None, "how the anchor is found: a tracked template, or the centre of a round "
-        "specimen's outline (pollen, beads); default: as the input was registered "
-        "(`semrecon register`), else template")
+    locate: Literal["template", "circle", "model"] | None = option(
+        None, "how the anchor is found: a tracked template, the centre of a round "
+        "specimen's outline (pollen, beads), or each frame aligned to a render of the "
+        "specimen's untextured model at its pose (model); default: as the input was "
+        "registered (`semrecon register`), else template")
+    model: str | None = option(
+        None, "locate=model: the specimen model, a registered name (`semrecon specimens`); "
+        "default: the dataset's own specimen record", metavar="NAME")
+    model_options: tuple[str, ...] = option(
+        (), "locate=model: the model's parameters as NAME=VALUE (e.g. tip_height_um=15)",
+        metavar="NAME=VALUE")
+    model_compare: Literal["intensity", "silhouette"] = option(
+        "intensity", "locate=model: compare grey levels with the render, or only the "
+        "segmented silhouettes (less dependent on the SE model)")
     crop: tuple[int, int, int, int] | None = option(
         None, "crop every frame to this box (px)", metavar=("U0", "V0", "W", "H"))
     follow_anchor: tuple[int, int] | None = option(
@@ -87,7 +105,8 @@ class PreprocessConfig:
     def __post_init__(self) -> None:
         for name, allowed in (("denoise", DENOISE_METHODS),
                               ("segment", ("canny", "threshold", "none")),
-                              ("locate", ("template", "circle", None))):
+                              ("locate", ("template", "circle", "model", None)),
+                              ("model_compare", MODEL_COMPARISONS)):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {allowed}, got "
                                   f"{getattr(self, name)!r}.")
@@ -166,7 +185,7 @@ def _resolve_locate(config: PreprocessConfig, dataset: Dataset) -> PreprocessCon
         return config
     earlier = (dataset.metadata.get("preprocess") or {}).get("config") or {}
     method = earlier.get("locate")
-    if not earlier.get("track") or method not in ("template", "circle"):
+    if not earlier.get("track") or method not in ("template", "circle", "model"):
         method = "template"
     return replace(config, locate=method)
 
@@ -176,6 +195,8 @@ def _locate_anchors(config, dataset, images, tracking):
     recorded = [f.anchor_px for f in dataset.frames]
     if not config.track:
         return recorded, [{} for _ in recorded]
+    if config.locate == "model":
+        return _model_anchors(config, dataset, images)
     reference = _reference(config, dataset)
     start = config.anchor if config.anchor is not None else recorded[reference]
     if config.locate == "template" and start is None:
@@ -185,6 +206,41 @@ def _locate_anchors(config, dataset, images, tracking):
                                    reference=reference, tracking=tracking)
     anchors = [tuple(float(c) for c in a) for a in registration.anchors_px]
     return anchors, registration.details
+
+
+def _model_anchors(config, dataset, images):
+    """``locate="model"``: each frame aligned to the model's render at the frame's pose.
+
+    The renders put the anchor where the frame's ``anchor_px`` says (the image centre where
+    none is recorded) and use the dataset's SE settings (``metadata["sem_settings"]``, the
+    virtual SEM's defaults where there are none).
+    """
+    if not isinstance(dataset.camera, AffineCamera):
+        raise ConfigError("locate=model needs the affine SEM camera (eq. 8); this dataset's "
+                          f"camera is {type(dataset.camera).__name__}.")
+    if config.model is not None:
+        record = {"name": config.model,
+                  "parameters": parse_overrides(config.model, config.model_options)}
+    elif dataset.specimen:
+        record = dict(dataset.specimen)
+        if config.model_options:
+            record["parameters"] = {**dict(record.get("parameters") or {}),
+                                    **parse_overrides(record["name"], config.model_options)}
+    else:
+        raise ConfigError("locate=model needs the specimen's shape and this dataset records "
+                          "none; name a model (--model NAME, see `semrecon specimens`).")
+    settings = dataset.metadata.get("sem_settings") or {}
+    settings = SemSettings(**{key: value for key, value in settings.items()
+                              if key in SemSettings.__dataclass_fields__})
+    camera = dataset.camera
+    centre = ((camera.width - 1) / 2.0, (camera.height - 1) / 2.0)
+    priors = np.array([centre if f.anchor_px is None else f.anchor_px for f in dataset.frames])
+    references = render_model_views(model_specimen(record), camera,
+                                    [f.pose for f in dataset.frames], anchors_px=priors,
+                                    settings=settings)
+    results = track_with_model(images, references, priors, compare=config.model_compare)
+    return ([r.uv for r in results],
+            [{"confidence": r.confidence, "model": record["name"]} for r in results])
 
 
 #: Margin of the outline's disc beyond the fitted radius, in RMS residuals of the outline

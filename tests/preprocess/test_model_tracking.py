@@ -1,0 +1,95 @@
+"""Model-based anchor tracking: frames aligned to renders of the untextured specimen model."""
+
+import numpy as np
+import pytest
+
+from semrecon.core import PAPER_JACOBIAN_PX_PER_NM, AffineCamera, CentralCamera, ConfigError
+from semrecon.core.errors import ShapeError
+from semrecon.geometry import PAPER_ROTATION_AXIS, default_t0_nm, rotation_series_pose
+from semrecon.preprocess.model_tracking import (
+    align_to_model,
+    model_specimen,
+    render_model_views,
+    track_with_model,
+)
+from semrecon.sem import SemSettings, get_specimen, render_view
+from semrecon.sem.specimens import specimen_record
+from semrecon.tracking import TrackingError
+
+SIZE = 96
+
+
+@pytest.fixture(scope="module")
+def scene():
+    camera = AffineCamera(PAPER_JACOBIAN_PX_PER_NM, SIZE, SIZE)
+    pose = rotation_series_pose(40.0, PAPER_ROTATION_AXIS, default_t0_nm(camera))
+    model = model_specimen(specimen_record(get_specimen("cantilever")))
+    reference = render_model_views(model, camera, [pose])[0]
+    return camera, pose, model, reference
+
+
+def test_model_specimen_keeps_the_shape_and_drops_the_texture():
+    textured = get_specimen("cantilever", tip_height_um=15.0, seed=4)
+    model = model_specimen(specimen_record(textured))
+    smooth = get_specimen("cantilever", tip_height_um=15.0, texture=0.0)
+    points = np.random.default_rng(0).uniform(-20, 40, size=(500, 3))
+    assert model.parameters["tip_height_um"] == 15.0 and model.parameters["texture"] == 0.0
+    assert np.array_equal(model.sdf(points), smooth.sdf(points))
+    assert not np.allclose(model.sdf(points), textured.sdf(points))
+
+
+@pytest.mark.parametrize(("compare", "tolerance_px"), [("intensity", 0.05),
+                                                      ("silhouette", 0.1)])
+def test_a_known_sub_pixel_translation_is_found(scene, compare, tolerance_px):
+    # Moving the anchor of an affine view translates the whole image by exactly as much.
+    # Measured: (0.406, -0.776) and (0.387, -0.742). Whole-pixel moves are found to 0.001 px
+    # with a finer render (hit tolerance 0.005 px); sub-pixel ones stay 0.01-0.04 px off, as
+    # the 0.6 px beam leaves the samples slightly aliased and no interpolation between them
+    # reproduces a sub-pixel move exactly.
+    camera, pose, model, reference = scene
+    centre = (SIZE - 1) / 2
+    shift = (0.37, -0.81)
+    moved = render_view(model, camera, pose, anchor_px=(centre + shift[0], centre + shift[1]),
+                        settings=SemSettings(), rng=0).clean
+    found, score = align_to_model(moved, reference, compare=compare)
+    assert np.allclose(found, shift, atol=tolerance_px)
+    assert score > 0.99
+
+
+def test_a_textured_noisy_frame_is_tracked_within_the_issue_target(scene):
+    # Texture (its own realisation) and noise are what the model lacks; they average out
+    # over the view. Measured 0.23 px here (96x96 px; 0.09-0.15 px RMS over 128 px series).
+    camera, pose, _, reference = scene
+    centre = (SIZE - 1) / 2
+    anchor = (centre - 1.3, centre + 0.6)
+    frame = render_view(get_specimen("cantilever", seed=2), camera, pose, anchor_px=anchor,
+                        settings=SemSettings(), rng=5).image
+    (result,) = track_with_model([frame], reference[None], [(centre, centre)])
+    assert np.hypot(result.u - anchor[0], result.v - anchor[1]) < 0.3
+    assert 0.9 < result.confidence <= 1.0
+
+
+def test_bad_input_is_refused_with_the_frame_named(scene):
+    _, pose, model, reference = scene
+    with pytest.raises(TrackingError, match="frame 3: the image is blank"):
+        align_to_model(np.zeros_like(reference), reference, frame=3)
+    with pytest.raises(TrackingError, match="frame 1: the model's render is blank"):
+        align_to_model(reference, np.zeros_like(reference), frame=1)
+    with pytest.raises(ShapeError, match=r"frame 0: the image \(96, 95\)"):
+        align_to_model(reference[:, 1:], reference, frame=0)
+    with pytest.raises(ConfigError, match="compare must be one of"):
+        align_to_model(reference, reference, compare="edges")
+    with pytest.raises(ConfigError, match="max_shift_px=45"):
+        align_to_model(reference, reference, max_shift_px=45)
+    far = np.roll(reference, 12, axis=1)
+    with pytest.raises(TrackingError, match="beyond max_shift_px=5"):
+        align_to_model(far, reference, max_shift_px=5)
+    with pytest.raises(TrackingError, match=r"below min_confidence=0\.999"):
+        track_with_model([reference + np.random.default_rng(1).normal(0, 0.2, reference.shape)],
+                         reference[None], [(47.5, 47.5)], min_confidence=0.999)
+    with pytest.raises(ShapeError, match="2 frames but 1 model renders"):
+        track_with_model([reference, reference], reference[None], [(0, 0), (0, 0)])
+    with pytest.raises(ConfigError, match="a record with a 'name'"):
+        model_specimen({"parameters": {}})
+    with pytest.raises(ConfigError, match="affine SEM camera"):
+        render_model_views(model, CentralCamera(1000.0, (47.5, 47.5), SIZE, SIZE, 100.0), [pose])
