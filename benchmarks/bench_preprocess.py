@@ -14,6 +14,13 @@ by the robot's in-situ error (N(0, 0.8 px) per axis, clipped to the paper's ±2 
   NLM-SAP (default), NLM-SAP with half-pixel candidates (``nlm_subpixel``, the issue's
   6 dB), NLM-SAP with SURE also choosing h (``nlm_hsure``), square-patch NLM after the same
   stabilisation, the paper's plain NLM with one σ (``nlm_plain``), OpenCV's NLM;
+* ``model``: the same RMS error for model-based tracking (``--locate model``): each denoised
+  frame aligned by ECC to a render of the *untextured* cantilever at its pose, comparing
+  grey levels (``intensity``) or segmented silhouettes (``silhouette``); the renders use the
+  data's SE settings, then deliberately wrong ones (edge gain 1 instead of 2, secant
+  exponent 1.3 instead of 1, an in-lens detector (detector weight 0 instead of 0.35), beam
+  σ 0.4 px instead of 0.6), then the right ones at rotation angles off by ±0.1° and ±0.5°
+  (alternating); with the corner refinement of the same frames beside them;
 * NLM time per 640×480 frame (a 640×480 view of the same cantilever);
 * ``apex`` (diagnostic, not in the default cases): where the *visible* tip ends against the
   anchor, on noise-free, unblurred views magnified ``--apex-zoom`` times around the anchor
@@ -22,7 +29,8 @@ by the robot's in-situ error (N(0, 0.8 px) per axis, clipped to the paper's ±2 
   2–``--apex-line-reach-px`` px), for the default texture and for the smooth CAD tip. What
   the image shows of the apex, against the nominal apex.
 
-``--cases`` picks any of segmentation, tracking, psnr, speed, apex (default all but apex).
+``--cases`` picks any of segmentation, tracking, model, psnr, speed, apex (default all but
+apex).
 ``--specimen-seed`` draws another texture realisation of the same cantilever (default 0, the
 simulator's). The issue's
 full-turn tracking figure: ``--step-deg 1 --views 360 --cases tracking``; the series of
@@ -42,12 +50,25 @@ from skimage.measure import find_contours
 from semrecon.core import PAPER_JACOBIAN_PX_PER_NM, AffineCamera
 from semrecon.geometry import PAPER_ROTATION_AXIS, default_t0_nm, rotation_series_pose
 from semrecon.preprocess.denoise import DENOISE_METHODS, denoise_nlm
+from semrecon.preprocess.model_tracking import (
+    MODEL_COMPARISONS,
+    model_specimen,
+    render_model_views,
+    track_with_model,
+)
 from semrecon.preprocess.segment import mask_iou, segment_foreground
 from semrecon.sem import SemSettings, frame_rng, get_specimen, render_view
+from semrecon.sem.specimens import specimen_record
 from semrecon.tracking import TrackingConfig, track_series
 
-CASES = ("segmentation", "tracking", "psnr", "speed", "apex")
-DEFAULT_CASES = ("segmentation", "tracking", "psnr", "speed")
+CASES = ("segmentation", "tracking", "model", "psnr", "speed", "apex")
+DEFAULT_CASES = ("segmentation", "tracking", "model", "psnr", "speed")
+
+#: The model's SE settings in the ``model`` case: the data's, then wrong ones.
+MODEL_SETTINGS = {"data's": {}, "edge gain 1": {"edge_gain": 1.0},
+                  "secant 1.3": {"secant_exponent": 1.3}, "in-lens": {"detector_weight": 0.0},
+                  "beam 0.4 px": {"blur_sigma_px": 0.4}}
+MODEL_ANGLE_ERRORS_DEG = (0.1, 0.5)
 
 
 def anchor_offsets(count: int, size: int, seed: int) -> np.ndarray:
@@ -77,11 +98,55 @@ def psnr(image, reference) -> float:
     return 10.0 * np.log10(1.0 / mse)
 
 
-def measure(views, anchors, cases) -> dict:
+def _rms_px(found, anchors) -> dict:
+    error = np.linalg.norm(np.asarray(found)[1:] - anchors[1:], axis=1)
+    return {"rms_px": float(np.sqrt(np.mean(error ** 2))), "max_px": float(error.max())}
+
+
+def model_tracking(denoised, anchors, angles_deg, size: int, variants=None) -> dict:
+    """RMS anchor error of model-based tracking, right and wrong SE models and angles.
+
+    ``variants``: names from :data:`MODEL_SETTINGS` and ``angles ±E°`` to run (all if None).
+    """
+    camera = AffineCamera(PAPER_JACOBIAN_PX_PER_NM, size, size)
+    t0 = default_t0_nm(camera)
+    model = model_specimen(specimen_record(get_specimen("cantilever")))
+    centre = np.full((len(denoised), 2), (size - 1) / 2.0)
+    runs = [(name, changes, 0.0) for name, changes in MODEL_SETTINGS.items()]
+    runs += [(f"angles ±{error:g}°", {}, error) for error in MODEL_ANGLE_ERRORS_DEG]
+    results = {}
+    for name, changes, angle_error in runs:
+        if variants is not None and name not in variants:
+            continue
+        signs = np.where(np.arange(len(angles_deg)) % 2, 1.0, -1.0)
+        poses = [rotation_series_pose(angle, PAPER_ROTATION_AXIS, t0)
+                 for angle in np.asarray(angles_deg) + angle_error * signs]
+        start = time.perf_counter()
+        references = render_model_views(model, camera, poses,
+                                        settings=SemSettings().with_changes(**changes))
+        rendering = time.perf_counter() - start
+        results[name] = {"render_seconds": rendering}
+        for compare in MODEL_COMPARISONS:
+            start = time.perf_counter()
+            try:
+                found = [r.uv for r in track_with_model(denoised, references, centre,
+                                                        compare=compare, min_confidence=0.0)]
+                results[name][compare] = {**_rms_px(found, anchors),
+                                          "seconds": time.perf_counter() - start}
+            except Exception as problem:  # a lost frame is a result too
+                results[name][compare] = {"failed": str(problem)}
+    config = TrackingConfig(half_size_px=10, search_radius_px=6, refine="corner",
+                            update="every", min_confidence=0.3)
+    results["corner (for comparison)"] = _rms_px(
+        [r.uv for r in track_series(denoised, tuple(anchors[0]), config)], anchors)
+    return results
+
+
+def measure(views, anchors, cases, angles_deg=None, model_variants=None) -> dict:
     raw = [v.image for v in views]
     results: dict = {"frames": len(views)}
-    denoised = [denoise_nlm(image) for image in raw] if {"segmentation", "tracking"} & cases \
-        else None
+    denoised = ([denoise_nlm(image) for image in raw]
+                if {"segmentation", "tracking", "model"} & cases else None)
     if "segmentation" in cases:
         iou = {}
         for name, images in (("raw", raw), ("nlm", denoised)):
@@ -107,6 +172,9 @@ def measure(views, anchors, cases) -> dict:
             except Exception as problem:  # a lost track is a result too
                 tracking[refine] = {"failed": str(problem)}
         results["tracking"] = tracking
+    if "model" in cases:
+        results["model_tracking"] = model_tracking(denoised, anchors, angles_deg,
+                                                   raw[0].shape[0], model_variants)
     if "psnr" in cases:
         gains = {}
         for method in [m for m in DENOISE_METHODS if m != "none"]:
@@ -227,6 +295,9 @@ def main() -> None:
                         help="apex case: the long silhouette lines reach this far (px)")
     parser.add_argument("--cases", nargs="+", default=list(DEFAULT_CASES), choices=CASES,
                         help="what to measure (each can run on its own)")
+    parser.add_argument("--model-variants", nargs="+", metavar="NAME",
+                        help="model case: only these of the SE models and angle errors "
+                        "(e.g. \"data's\"; default all)")
     parser.add_argument("--json", help="also write the figures to this file")
     args = parser.parse_args()
     report = {"settings": {"specimen": "cantilever (defaults)", "camera": "paper J, 1000x",
@@ -240,7 +311,9 @@ def main() -> None:
         if cases - {"speed", "apex"}:
             views, anchors = render_series(args.views, step, args.start_deg, args.size,
                                            args.seed, args.specimen_seed)
-            report["series"][key] = measure(views, anchors, cases)
+            angles = args.start_deg + step * np.arange(args.views)
+            report["series"][key] = measure(views, anchors, cases, angles,
+                                            args.model_variants)
         if "apex" in cases:
             report["series"].setdefault(key, {})["visible_apex"] = visible_apex(
                 args.views, step, args.start_deg, args.size, zoom=args.apex_zoom,

@@ -42,10 +42,10 @@ def test_model_specimen_keeps_the_shape_and_drops_the_texture():
                                                       ("silhouette", 0.1)])
 def test_a_known_sub_pixel_translation_is_found(scene, compare, tolerance_px):
     # Moving the anchor of an affine view translates the whole image by exactly as much.
-    # Measured: (0.406, -0.776) and (0.387, -0.742). Whole-pixel moves are found to 0.001 px
-    # with a finer render (hit tolerance 0.005 px); sub-pixel ones stay 0.01-0.04 px off, as
-    # the 0.6 px beam leaves the samples slightly aliased and no interpolation between them
-    # reproduces a sub-pixel move exactly.
+    # Measured: (0.399, -0.779) and (0.389, -0.729). With a finer render (hit tolerance
+    # 0.005 px) whole-pixel moves are found to 0.001 px, sub-pixel ones still 0.01-0.04 px
+    # off: the 0.6 px beam leaves the samples slightly aliased, so interpolating between
+    # them cannot reproduce a sub-pixel move exactly.
     camera, pose, model, reference = scene
     centre = (SIZE - 1) / 2
     shift = (0.37, -0.81)
@@ -58,7 +58,7 @@ def test_a_known_sub_pixel_translation_is_found(scene, compare, tolerance_px):
 
 def test_a_textured_noisy_frame_is_tracked_within_the_issue_target(scene):
     # Texture (its own realisation) and noise are what the model lacks; they average out
-    # over the view. Measured 0.23 px here (96x96 px; 0.09-0.15 px RMS over 128 px series).
+    # over the view. Measured 0.18 px here (96x96 px; 0.09-0.16 px RMS over 128 px series).
     camera, pose, _, reference = scene
     centre = (SIZE - 1) / 2
     anchor = (centre - 1.3, centre + 0.6)

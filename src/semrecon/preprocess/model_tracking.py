@@ -26,11 +26,12 @@ detector's gain and offset and is the frame's confidence. Two comparisons:
     only the outline counts, so it depends less on the SE model.
 
 On the issue-5 test series (default cantilever, texture and noise, 18 views 20° apart,
-128×128 px) this tracks the apex to 0.09 px RMS (intensity) and 0.13 px (silhouette), and
-0.09–0.15 px over seven texture realisations (corner refinement 0.30–0.44 px); a render
-with a wrong SE model (edge gain 1 instead of 2, secant exponent 1.3 instead of 1, an
-in-lens detector, beam σ 0.4 px instead of 0.6) gives 0.13–0.38 px
-(``benchmarks/bench_preprocess.py --cases model``).
+128×128 px) this tracks the apex to 0.093 px RMS (intensity) and 0.124 px (silhouette),
+0.09–0.15 px (0.12–0.20 px) over seven texture realisations and 0.13 px over a 1° full turn,
+where the corner refinement gives 0.30–0.44 px. Those renders use the data's SE settings;
+with a wrong SE model (edge gain 1 instead of 2, secant exponent 1.3 instead of 1, an in-lens
+detector, beam σ 0.4 px instead of 0.6) it gives 0.13–0.40 px, and with rotation angles
+0.5° off 0.40 px (``benchmarks/bench_preprocess.py --cases model``, ``docs/preprocessing.md``).
 """
 
 from __future__ import annotations
@@ -64,10 +65,6 @@ ECC_ITERATIONS = 200
 ECC_EPSILON_PX = 1e-6
 #: Side of the Gaussian ECC smooths both images with before its gradients (px, odd).
 ECC_SMOOTHING_PX = 3
-#: ECC runs on the render moved by the shift found so far (see :func:`align_to_model`).
-ECC_PASSES = 3
-#: Border left out of ECC beyond the shift (px): ECC's own smoothing reaches this far.
-ECC_BORDER_PX = 3
 
 
 def model_specimen(record: Mapping[str, Any]):
@@ -139,10 +136,10 @@ def _comparable(image: np.ndarray, compare: str, sigma_px: float) -> np.ndarray:
     return ndimage.gaussian_filter(mask, sigma_px).astype(np.float32)
 
 
-def _ecc_translation(model: np.ndarray, moving: np.ndarray,
+def _ecc_translation(model: np.ndarray, moving: np.ndarray, start: tuple[int, int],
                      where: str) -> tuple[float, tuple[float, float]]:
-    """ECC's score and translation (du, dv) of ``model`` onto ``moving``, from zero."""
-    warp = np.eye(2, 3, dtype=np.float32)
+    """ECC's score and translation (du, dv) of ``model`` onto ``moving``, from ``start``."""
+    warp = np.array([[1, 0, start[0]], [0, 1, start[1]]], dtype=np.float32)
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, ECC_ITERATIONS,
                 ECC_EPSILON_PX)
     try:
@@ -152,14 +149,6 @@ def _ecc_translation(model: np.ndarray, moving: np.ndarray,
         raise TrackingError(f"{where}the alignment with the model's render did not converge "
                             f"({str(error).strip().splitlines()[-1]}).") from None
     return float(score), (float(warp[0, 2]), float(warp[1, 2]))
-
-
-def _inner(shape, du: float, dv: float) -> tuple[slice, slice]:
-    """The image less a border wider than the shift (px) by ``ECC_BORDER_PX``."""
-    height, width = shape
-    rows = int(np.ceil(abs(dv))) + ECC_BORDER_PX
-    cols = int(np.ceil(abs(du))) + ECC_BORDER_PX
-    return slice(rows, height - rows), slice(cols, width - cols)
 
 
 def _coarse_shift(moving: np.ndarray, model: np.ndarray, max_shift_px: float,
@@ -224,16 +213,11 @@ def align_to_model(image, reference, *, compare: Literal["intensity", "silhouett
                             "field at this pose.")
     moving = _comparable(image, compare, silhouette_sigma_px)
     model = _comparable(reference, compare, silhouette_sigma_px)
-    du, dv = (float(c) for c in _coarse_shift(moving, model, max_shift_px, where))
-    # The render is moved by the shift found so far (cubic splines) and ECC asked only for
-    # the remainder, on the part both images show: a border as wide as the shift shows in
-    # the frame what lies outside the render's field, and ECC's bilinear warp would pull a
-    # sub-pixel shift towards whole pixels.
-    for _ in range(ECC_PASSES):
-        moved = ndimage.shift(model, (dv, du), order=3, mode="nearest")
-        inner = _inner(moving.shape, du, dv)
-        score, (ru, rv) = _ecc_translation(moved[inner], moving[inner], where)
-        du, dv = du + ru, dv + rv
+    # One ECC run from there. Moving the render by the whole-pixel estimate and running
+    # ECC for the remainder on the part both images show (three passes) was tried: no more
+    # accurate, 0.142 against 0.128 px RMS over seven texture realisations.
+    score, (du, dv) = _ecc_translation(model, moving, _coarse_shift(moving, model,
+                                                                    max_shift_px, where), where)
     if not np.hypot(du, dv) <= max_shift_px:
         raise TrackingError(f"{where}the frame matches the model's render {np.hypot(du, dv):.1f}"
                             f" px away, beyond max_shift_px={max_shift_px}; check the poses "
