@@ -15,8 +15,10 @@ by the robot's in-situ error (N(0, 0.8 px) per axis, clipped to the paper's ±2 
   6 dB), NLM-SAP with SURE also choosing h (``nlm_hsure``), square-patch NLM after the same
   stabilisation, the paper's plain NLM with one σ (``nlm_plain``), OpenCV's NLM;
 * ``model``: the same RMS error for model-based tracking (``--locate model``): each denoised
-  frame aligned by ECC to a render of the *untextured* cantilever at its pose, comparing
-  grey levels (``intensity``) or segmented silhouettes (``silhouette``); the renders use the
+  frame aligned by ECC to a render of the *untextured* cantilever at its pose, by a shift and
+  an in-plane turn (``euclidean``, the default) or a shift alone (``translation``),
+  comparing grey levels (``intensity``) or segmented silhouettes (``silhouette``); the
+  renders use the
   data's SE settings, then deliberately wrong ones (edge gain 1 instead of 2, secant
   exponent 1.3 instead of 1, an in-lens detector (detector weight 0 instead of 0.35), beam
   σ 0.4 px instead of 0.6), then the right ones at rotation angles off by ±0.1° and ±0.5°
@@ -52,6 +54,7 @@ from semrecon.geometry import PAPER_ROTATION_AXIS, default_t0_nm, rotation_serie
 from semrecon.preprocess.denoise import DENOISE_METHODS, denoise_nlm
 from semrecon.preprocess.model_tracking import (
     MODEL_COMPARISONS,
+    MODEL_MOTIONS,
     model_specimen,
     render_model_views,
     track_with_model,
@@ -126,15 +129,18 @@ def model_tracking(denoised, anchors, angles_deg, size: int, variants=None) -> d
                                         settings=SemSettings().with_changes(**changes))
         rendering = time.perf_counter() - start
         results[name] = {"render_seconds": rendering}
-        for compare in MODEL_COMPARISONS:
-            start = time.perf_counter()
-            try:
-                found = [r.uv for r in track_with_model(denoised, references, centre,
-                                                        compare=compare, min_confidence=0.0)]
-                results[name][compare] = {**_rms_px(found, anchors),
+        for motion in MODEL_MOTIONS:
+            for compare in MODEL_COMPARISONS:
+                start = time.perf_counter()
+                key = f"{motion} {compare}"
+                try:
+                    found = [r.uv for r in track_with_model(
+                        denoised, references, centre, motion=motion, compare=compare,
+                        min_confidence=0.0)]
+                    results[name][key] = {**_rms_px(found, anchors),
                                           "seconds": time.perf_counter() - start}
-            except Exception as problem:  # a lost frame is a result too
-                results[name][compare] = {"failed": str(problem)}
+                except Exception as problem:  # a lost frame is a result too
+                    results[name][key] = {"failed": str(problem)}
     config = TrackingConfig(half_size_px=10, search_radius_px=6, refine="corner",
                             update="every", min_confidence=0.3)
     results["corner (for comparison)"] = _rms_px(

@@ -193,11 +193,17 @@ def test_preprocess_locates_the_anchor_on_the_specimen_model(tmp_path, capsys):
                  "--locate", "model", "--segment", "none"]) == 0
     out = read_dataset(tmp_path / "out")
     found = np.array([f.anchor_px for f in out.frames])
-    # Measured: 0.19 px per axis at most; the template tracker with its default (affine)
+    # Measured: 0.18 px per axis at most; the template tracker with its default (affine)
     # refinement is 10.4 px off by the third frame.
     assert np.abs(found - truth).max() < 0.3
     assert out.metadata["preprocess"]["config"]["locate"] == "model"
     assert all(f.extra["preprocess"]["confidence"] > 0.9 for f in out.frames)
+    # A rotation series that records a registered specimen is located on it by default.
+    assert main(["preprocess", str(tmp_path / "in"), "--out", str(tmp_path / "default"),
+                 "--segment", "none"]) == 0
+    again = read_dataset(tmp_path / "default")
+    assert again.metadata["preprocess"]["config"]["locate"] == "model"
+    assert [f.anchor_px for f in again.frames] == [f.anchor_px for f in out.frames]
     # Without a specimen record the model must be named; the sentence says how.
     _cantilever_dataset(tmp_path / "bare", [(0.0, 0.0)], record=False)
     assert main(["preprocess", str(tmp_path / "bare"), "--out", str(tmp_path / "b"),

@@ -1,5 +1,6 @@
 """Model-based anchor tracking: frames aligned to renders of the untextured specimen model."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -51,9 +52,28 @@ def test_a_known_sub_pixel_translation_is_found(scene, compare, tolerance_px):
     shift = (0.37, -0.81)
     moved = render_view(model, camera, pose, anchor_px=(centre + shift[0], centre + shift[1]),
                         settings=SemSettings(), rng=0).clean
-    found, score = align_to_model(moved, reference, compare=compare)
-    assert np.allclose(found, shift, atol=tolerance_px)
-    assert score > 0.99
+    for motion in ("translation", "euclidean"):
+        found = align_to_model(moved, reference, motion=motion, compare=compare)
+        assert np.allclose(found.shift_px, shift, atol=tolerance_px)
+        assert abs(found.rotation_deg) < 0.1 and found.score > 0.99  # measured ≤ 0.056°
+
+
+def test_a_known_turn_about_the_anchor_is_found_and_does_not_move_it(scene):
+    # An in-plane turn about the anchor (what a slightly wrong rotation axis looks like
+    # after half a turn) leaves the anchor where it is; the euclidean motion says so, a
+    # translation alone trades the turn for a shift.
+    _, _, _, reference = scene
+    anchor = np.array([(SIZE - 1) / 2 + 3.0, (SIZE - 1) / 2 - 2.0])
+    turn = cv2.getRotationMatrix2D(tuple(anchor), -0.6, 1.0)  # +0.6° from +u towards +v
+    turn[:, 2] += (0.4, 0.25)
+    turned = cv2.warpAffine(reference, turn, (SIZE, SIZE), flags=cv2.INTER_CUBIC,
+                            borderMode=cv2.BORDER_REPLICATE)
+    found = align_to_model(turned, reference, anchor)
+    # Measured: (0.396, 0.248) px and 0.563° (2.004° for a 2° turn).
+    assert np.allclose(found.shift_px, (0.4, 0.25), atol=0.03)
+    assert found.rotation_deg == pytest.approx(0.6, abs=0.06)
+    shifted = align_to_model(turned, reference, anchor, motion="translation")
+    assert shifted.rotation_deg == 0.0
 
 
 def test_a_textured_noisy_frame_is_tracked_within_the_issue_target(scene):
@@ -79,6 +99,8 @@ def test_bad_input_is_refused_with_the_frame_named(scene):
         align_to_model(reference[:, 1:], reference, frame=0)
     with pytest.raises(ConfigError, match="compare must be one of"):
         align_to_model(reference, reference, compare="edges")
+    with pytest.raises(ConfigError, match="motion must be one of"):
+        align_to_model(reference, reference, motion="affine")
     with pytest.raises(ConfigError, match="max_shift_px=45"):
         align_to_model(reference, reference, max_shift_px=45)
     far = np.roll(reference, 12, axis=1)

@@ -71,9 +71,10 @@ def test_anchor_tracking_meets_the_issue_target(series):
     # Issue 5's target, met by aligning each frame with a render of the untextured model at
     # its pose (the robot's rotation): the whole view pins the anchor down, where the
     # corner refinement is held at 0.30-0.44 px by the texture moving the visible apex
-    # (docs/preprocessing.md). Measured: 0.09 px RMS (intensity), 0.12 px (silhouettes);
-    # corner 0.305 px. The renders use the data's SE settings; with a wrong SE model the
-    # intensity comparison gives 0.13-0.38 px (bench_preprocess --cases model).
+    # (docs/preprocessing.md). Measured (euclidean, the default): 0.102 px RMS comparing
+    # grey levels, 0.175 px comparing silhouettes; corner 0.305 px. The renders use the
+    # data's SE settings; with a wrong SE model it is 0.13-0.37 px (bench_preprocess
+    # --cases model).
     _, denoised, anchors = series
     camera = AffineCamera(PAPER_JACOBIAN_PX_PER_NM, SIZE, SIZE)
     t0 = default_t0_nm(camera)

@@ -100,12 +100,13 @@ def _describe_cantilever(config: DemoConfig) -> str:
 
 def _preprocess_cantilever(config: DemoConfig, root: Path) -> None:
     from semrecon.preprocess.pipeline import PreprocessConfig, preprocess_dataset
-    from semrecon.tracking import TrackingConfig
 
-    # The paper's chain (NLM, tip re-tracked after denoising, Canny masks, nulling); the
-    # tip apex is a corner, which the corner refinement re-locates in every frame.
+    # The paper's chain (NLM, the anchor located again after denoising, Canny masks,
+    # nulling). The anchor is located on the cantilever's model at each feedback pose:
+    # 0.17 px RMS from the truth on this series, against 0.39 px for the tip's corner
+    # tracked from view to view (docs/preprocessing.md).
     preprocess_dataset(root / CANTILEVER_ACQUIRED, root / CANTILEVER_PREPROCESSED,
-                       PreprocessConfig(), tracking=TrackingConfig(refine="corner"))
+                       PreprocessConfig(locate="model"))
 
 
 def _train_and_evaluate(config: DemoConfig, root: Path) -> None:
@@ -207,7 +208,8 @@ def _describe_epi(config: DemoConfig) -> str:
 STAGES: tuple[Stage, ...] = (
     Stage(CANTILEVER_ACQUIRED, DATASET_FILE, _describe_cantilever, _acquire_cantilever),
     Stage(CANTILEVER_PREPROCESSED, DATASET_FILE,
-          lambda c: "NLM denoising, the tip re-tracked in every view, Canny background masks "
+          lambda c: "NLM denoising, the tip located on the cantilever's model in every view, "
+                    "Canny background masks "
                     "and background nulling (NanoNeRF Sec. II-B)", _preprocess_cantilever),
     Stage(CANTILEVER_FIELD, "eval/metrics.json", _describe_training, _train_and_evaluate),
     Stage(CUBE_ACQUIRED, DATASET_FILE, _describe_cube, _acquire_cube),

@@ -12,10 +12,23 @@ the untextured model at that pose with the anchor at a known pixel. The frame th
 differs from the render by the in-situ error, which under the affine camera (eq. 8) is a
 pure image translation, and by texture and noise, which average out over the view.
 
-The translation is found by enhanced correlation coefficient maximisation (ECC,
-Evangelidis & Psarakis 2008; OpenCV's ``findTransformECC``), started from the best
-whole-pixel shift of the render's centre over the frame; ECC's score is invariant to the
-detector's gain and offset and is the frame's confidence. Two comparisons:
+The alignment is found by enhanced correlation coefficient maximisation (ECC, Evangelidis
+& Psarakis 2008; OpenCV's ``findTransformECC``), started from the best whole-pixel shift
+of the render's centre over the frame; ECC's score is invariant to the detector's gain and
+offset and is the frame's confidence. The anchor is where the fitted warp carries the
+render's anchor pixel. Two motions:
+
+``"euclidean"`` (default)
+    A translation and an in-plane turn. Poses from a calibrated robot are slightly off
+    (the demo's calibrated axis by 0.14°), which after half a turn shows as a small turn of
+    the view; a translation alone then trades it against the shift over the lever arm of
+    the whole field (0.35 px RMS on the demo's series against 0.17 px with the turn).
+``"translation"``
+    The in-situ error alone, exact for exact poses; slightly better there (0.128 against
+    0.141 px mean RMS over seven texture realisations), worse with 0.5° angle errors (0.40
+    against 0.29 px).
+
+Two comparisons:
 
 ``"intensity"``
     Grey levels. Uses the facets' contrast as well as the outline, so it needs the
@@ -26,17 +39,20 @@ detector's gain and offset and is the frame's confidence. Two comparisons:
     only the outline counts, so it depends less on the SE model.
 
 On the issue-5 test series (default cantilever, texture and noise, 18 views 20° apart,
-128×128 px) this tracks the apex to 0.093 px RMS (intensity) and 0.124 px (silhouette),
-0.09–0.15 px (0.12–0.20 px) over seven texture realisations and 0.13 px over a 1° full turn,
-where the corner refinement gives 0.30–0.44 px. Those renders use the data's SE settings;
-with a wrong SE model (edge gain 1 instead of 2, secant exponent 1.3 instead of 1, an in-lens
-detector, beam σ 0.4 px instead of 0.6) it gives 0.13–0.40 px, and with rotation angles
-0.5° off 0.40 px (``benchmarks/bench_preprocess.py --cases model``, ``docs/preprocessing.md``).
+128×128 px, exact poses) this tracks the apex to 0.102 px RMS (euclidean, intensity),
+0.10–0.17 px over seven texture realisations and 0.127 px over a 1° full turn, where the
+corner refinement gives 0.30–0.44 px; on the demo's acquired series (feedback poses,
+calibrated camera) 0.170 px against 0.386 px. Those renders use the data's SE settings;
+with a wrong SE model (edge gain 1 instead of 2, secant exponent 1.3 instead of 1, an
+in-lens detector, beam σ 0.4 px instead of 0.6) it gives 0.13–0.37 px
+(``benchmarks/bench_preprocess.py --cases model``, ``benchmarks/bench_locate_acquired.py``,
+``docs/preprocessing.md``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import cv2
@@ -52,6 +68,8 @@ from semrecon.tracking import TrackingError, TrackResult
 
 __all__ = [
     "MODEL_COMPARISONS",
+    "MODEL_MOTIONS",
+    "ModelAlignment",
     "align_to_model",
     "model_specimen",
     "render_model_views",
@@ -59,6 +77,8 @@ __all__ = [
 ]
 
 MODEL_COMPARISONS = ("intensity", "silhouette")
+MODEL_MOTIONS = ("euclidean", "translation")
+_ECC_MOTIONS = {"euclidean": cv2.MOTION_EUCLIDEAN, "translation": cv2.MOTION_TRANSLATION}
 
 #: ECC iterations and the step (px) below which it stops.
 ECC_ITERATIONS = 200
@@ -136,19 +156,19 @@ def _comparable(image: np.ndarray, compare: str, sigma_px: float) -> np.ndarray:
     return ndimage.gaussian_filter(mask, sigma_px).astype(np.float32)
 
 
-def _ecc_translation(model: np.ndarray, moving: np.ndarray, start: tuple[int, int],
-                     where: str) -> tuple[float, tuple[float, float]]:
-    """ECC's score and translation (du, dv) of ``model`` onto ``moving``, from ``start``."""
+def _ecc(model: np.ndarray, moving: np.ndarray, start: tuple[int, int], motion: str,
+         where: str) -> tuple[float, np.ndarray]:
+    """ECC's score and 2×3 warp (render pixel → frame pixel), from the shift ``start``."""
     warp = np.array([[1, 0, start[0]], [0, 1, start[1]]], dtype=np.float32)
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, ECC_ITERATIONS,
                 ECC_EPSILON_PX)
     try:
-        score, warp = cv2.findTransformECC(model, moving, warp, cv2.MOTION_TRANSLATION,
+        score, warp = cv2.findTransformECC(model, moving, warp, _ECC_MOTIONS[motion],
                                            criteria, None, ECC_SMOOTHING_PX)
     except cv2.error as error:
         raise TrackingError(f"{where}the alignment with the model's render did not converge "
                             f"({str(error).strip().splitlines()[-1]}).") from None
-    return float(score), (float(warp[0, 2]), float(warp[1, 2]))
+    return float(score), warp.astype(np.float64)
 
 
 def _coarse_shift(moving: np.ndarray, model: np.ndarray, max_shift_px: float,
@@ -173,19 +193,45 @@ def _coarse_shift(moving: np.ndarray, model: np.ndarray, max_shift_px: float,
     return int(col) - reach, int(row) - reach
 
 
-def align_to_model(image, reference, *, compare: Literal["intensity", "silhouette"] = "intensity",
+@dataclass(frozen=True)
+class ModelAlignment:
+    """How a frame lies against the model's render.
+
+    Attributes
+    ----------
+    shift_px : (float, float)
+        (du, dv): where the render's anchor pixel lies in the frame, less that pixel (px).
+    rotation_deg : float
+        In-plane turn of the frame against the render about the anchor, from +u towards
+        +v (``motion="euclidean"``; 0 for ``"translation"``).
+    score : float
+        ECC's correlation coefficient in [−1, 1].
+    """
+
+    shift_px: tuple[float, float]
+    rotation_deg: float
+    score: float
+
+
+def align_to_model(image, reference, anchor_px=None, *,
+                   motion: Literal["euclidean", "translation"] = "euclidean",
+                   compare: Literal["intensity", "silhouette"] = "intensity",
                    max_shift_px: float = 20.0, silhouette_sigma_px: float = 1.0,
-                   frame: int | None = None) -> tuple[tuple[float, float], float]:
-    """The translation (du, dv) that carries ``reference`` onto ``image``, and its ECC score.
+                   frame: int | None = None) -> ModelAlignment:
+    """Where the render's anchor lies in ``image``: ECC alignment of ``reference`` with it.
 
     Parameters
     ----------
     image, reference : array (H, W)
         The frame and the model's render at the same pose.
+    anchor_px : (float, float), optional
+        Where the render put the anchor (px); the image centre if omitted.
+    motion : {"euclidean", "translation"}
+        What the alignment may do besides translating (see the module notes).
     compare : {"intensity", "silhouette"}
         See the module notes.
     max_shift_px : float
-        Refuse a translation longer than this (px): the render does not show this frame.
+        Refuse a shift longer than this (px): the render does not show this frame.
     silhouette_sigma_px : float
         Smoothing of the masks for ``compare="silhouette"`` (px).
     frame : int, optional
@@ -193,14 +239,13 @@ def align_to_model(image, reference, *, compare: Literal["intensity", "silhouett
 
     Returns
     -------
-    (du, dv) : (float, float)
-        A point at pixel p of the render is at p + (du, dv) in the frame (px).
-    score : float
-        ECC's correlation coefficient in [−1, 1].
+    ModelAlignment
     """
     where = "" if frame is None else f"frame {frame}: "
-    if compare not in MODEL_COMPARISONS:
-        raise ConfigError(f"compare must be one of {MODEL_COMPARISONS}, got {compare!r}.")
+    for name, value, allowed in (("compare", compare, MODEL_COMPARISONS),
+                                 ("motion", motion, MODEL_MOTIONS)):
+        if value not in allowed:
+            raise ConfigError(f"{name} must be one of {allowed}, got {value!r}.")
     image = np.asarray(image, dtype=np.float32)
     reference = np.asarray(reference, dtype=np.float32)
     if image.ndim != 2 or image.shape != reference.shape:
@@ -211,21 +256,27 @@ def align_to_model(image, reference, *, compare: Literal["intensity", "silhouett
     if np.ptp(reference) == 0:
         raise TrackingError(f"{where}the model's render is blank: the specimen is not in the "
                             "field at this pose.")
+    height, width = image.shape
+    anchor = (np.array([(width - 1) / 2.0, (height - 1) / 2.0]) if anchor_px is None
+              else np.asarray(anchor_px, dtype=np.float64))
     moving = _comparable(image, compare, silhouette_sigma_px)
     model = _comparable(reference, compare, silhouette_sigma_px)
-    # One ECC run from there. Moving the render by the whole-pixel estimate and running
-    # ECC for the remainder on the part both images show (three passes) was tried: no more
-    # accurate, 0.142 against 0.128 px RMS over seven texture realisations.
-    score, (du, dv) = _ecc_translation(model, moving, _coarse_shift(moving, model,
-                                                                    max_shift_px, where), where)
+    # One ECC run. Moving the render by the whole-pixel estimate and running ECC for the
+    # remainder on the part both images show (three passes) was tried: no more accurate,
+    # 0.142 against 0.128 px RMS over seven texture realisations (translation).
+    score, warp = _ecc(model, moving, _coarse_shift(moving, model, max_shift_px, where),
+                       motion, where)
+    du, dv = warp[:, :2] @ anchor + warp[:, 2] - anchor
     if not np.hypot(du, dv) <= max_shift_px:
         raise TrackingError(f"{where}the frame matches the model's render {np.hypot(du, dv):.1f}"
                             f" px away, beyond max_shift_px={max_shift_px}; check the poses "
                             "and the specimen model.")
-    return (du, dv), float(score)
+    rotation = float(np.degrees(np.arctan2(warp[1, 0], warp[0, 0])))
+    return ModelAlignment((float(du), float(dv)), rotation, score)
 
 
 def track_with_model(images, references, anchors_px, *,
+                     motion: Literal["euclidean", "translation"] = "euclidean",
                      compare: Literal["intensity", "silhouette"] = "intensity",
                      max_shift_px: float = 20.0, min_confidence: float = 0.5,
                      silhouette_sigma_px: float = 1.0) -> list[TrackResult]:
@@ -239,7 +290,7 @@ def track_with_model(images, references, anchors_px, *,
         The model's render of each frame (:func:`render_model_views`).
     anchors_px : array (N, 2)
         Where each render put the anchor (px).
-    compare, max_shift_px, silhouette_sigma_px
+    motion, compare, max_shift_px, silhouette_sigma_px
         See :func:`align_to_model`.
     min_confidence : float
         Refuse a frame whose ECC score is below this.
@@ -247,8 +298,8 @@ def track_with_model(images, references, anchors_px, *,
     Returns
     -------
     list of TrackResult
-        ``confidence`` is the ECC score; frames are tracked independently, so one frame's
-        error does not carry into the next.
+        ``confidence`` is the ECC score, ``deformation`` the in-plane rotation matrix;
+        frames are tracked independently, so one frame's error does not carry into the next.
     """
     if len(images) != len(references):
         raise ShapeError(f"{len(images)} frames but {len(references)} model renders.")
@@ -259,14 +310,18 @@ def track_with_model(images, references, anchors_px, *,
     for index, (image, reference) in enumerate(
             progress(list(zip(images, references, strict=True)), desc="tracking on the model",
                      unit="frame")):
-        (du, dv), score = align_to_model(image, reference, compare=compare,
-                                         max_shift_px=max_shift_px,
-                                         silhouette_sigma_px=silhouette_sigma_px, frame=index)
-        result = TrackResult(u=float(anchors[index, 0] + du), v=float(anchors[index, 1] + dv),
-                             confidence=score, frame=index)
-        if score < min_confidence:
+        found = align_to_model(image, reference, anchors[index], motion=motion,
+                               compare=compare, max_shift_px=max_shift_px,
+                               silhouette_sigma_px=silhouette_sigma_px, frame=index)
+        turn = np.radians(found.rotation_deg)
+        result = TrackResult(u=float(anchors[index, 0] + found.shift_px[0]),
+                             v=float(anchors[index, 1] + found.shift_px[1]),
+                             confidence=found.score, frame=index,
+                             deformation=(float(np.cos(turn)), float(-np.sin(turn)),
+                                          float(np.sin(turn)), float(np.cos(turn))))
+        if found.score < min_confidence:
             raise TrackingError(f"frame {index}: the frame matches the model's render with ECC "
-                                f"score {score:.2f}, below min_confidence={min_confidence}.",
-                                result)
+                                f"score {found.score:.2f}, below min_confidence="
+                                f"{min_confidence}.", result)
         results.append(result)
     return results

@@ -34,6 +34,7 @@ from semrecon.preprocess.crop import check_crop_box, crop_anchor, crop_camera, c
 from semrecon.preprocess.denoise import DENOISE_METHODS, denoise_image, estimate_noise_sigma
 from semrecon.preprocess.model_tracking import (
     MODEL_COMPARISONS,
+    MODEL_MOTIONS,
     model_specimen,
     render_model_views,
     track_with_model,
@@ -46,11 +47,12 @@ from semrecon.preprocess.segment import (
     segment_foreground,
 )
 from semrecon.sem import SemSettings
-from semrecon.sem.specimens import parse_overrides
+from semrecon.sem.specimens import SPECIMEN_ALIASES, SPECIMEN_NAMES, parse_overrides
 from semrecon.tracking import TrackingConfig
 
 __all__ = ["PreprocessConfig", "PreprocessResult", "preprocess_dataset"]
 
+LOCATE_METHODS = ("template", "circle", "model")
 _TRUTH_FIELDS = ("truth_depth", "truth_mask", "truth_normals", "truth_image")
 
 
@@ -83,13 +85,17 @@ class PreprocessConfig:
         None, "how the anchor is found: a tracked template, the centre of a round "
         "specimen's outline (pollen, beads), or each frame aligned to a render of the "
         "specimen's untextured model at its pose (model); default: as the input was "
-        "registered (`semrecon register`), else template")
+        "registered (`semrecon register`), else model for a rotation series that records "
+        "its specimen (simulated, acquired), else template")
     model: str | None = option(
         None, "locate=model: the specimen model, a registered name (`semrecon specimens`); "
         "default: the dataset's own specimen record", metavar="NAME")
     model_options: tuple[str, ...] = option(
         (), "locate=model: the model's parameters as NAME=VALUE (e.g. tip_height_um=15)",
         metavar="NAME=VALUE")
+    model_motion: Literal["euclidean", "translation"] = option(
+        "euclidean", "locate=model: fit a shift and an in-plane turn (absorbs small pose "
+        "errors of a calibrated robot), or the shift alone")
     model_compare: Literal["intensity", "silhouette"] = option(
         "intensity", "locate=model: compare grey levels with the render, or only the "
         "segmented silhouettes (less dependent on the SE model)")
@@ -105,8 +111,9 @@ class PreprocessConfig:
     def __post_init__(self) -> None:
         for name, allowed in (("denoise", DENOISE_METHODS),
                               ("segment", ("canny", "threshold", "none")),
-                              ("locate", ("template", "circle", "model", None)),
-                              ("model_compare", MODEL_COMPARISONS)):
+                              ("locate", (*LOCATE_METHODS, None)),
+                              ("model_compare", MODEL_COMPARISONS),
+                              ("model_motion", MODEL_MOTIONS)):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {allowed}, got "
                                   f"{getattr(self, name)!r}.")
@@ -175,19 +182,31 @@ def _reference(config: PreprocessConfig, dataset: Dataset) -> int:
 
 
 def _resolve_locate(config: PreprocessConfig, dataset: Dataset) -> PreprocessConfig:
-    """``locate=None``: the method that registered the input, else a tracked template.
+    """``locate=None``: the method that registered the input; else the specimen's model for
+    a rotation series that records a registered specimen; else a tracked template.
 
     A series registered on a round specimen's outline (``--locate circle``) has the outline's
     centre as its anchor; a template of the surface there would follow the surface instead,
     which under tilt moves across the outline (on the pollen grain ~20 px per 3°), and lose it.
+    A series the virtual SEM or nanorobot made records its specimen, and on the model the
+    anchor is found 2–3× more accurately than by a template (0.170 against 0.386 px RMS on
+    the demo's acquired series; ``docs/preprocessing.md``).
     """
     if config.locate is not None:
         return config
     earlier = (dataset.metadata.get("preprocess") or {}).get("config") or {}
     method = earlier.get("locate")
-    if not earlier.get("track") or method not in ("template", "circle", "model"):
-        method = "template"
+    if not earlier.get("track") or method not in LOCATE_METHODS:
+        method = "model" if _has_model(dataset) else "template"
     return replace(config, locate=method)
+
+
+def _has_model(dataset: Dataset) -> bool:
+    """Whether ``locate="model"`` can run on its own: a rotation series, the affine camera
+    and a specimen record naming a registered specimen."""
+    record = dataset.specimen or {}
+    return (dataset.kind == "rotation" and isinstance(dataset.camera, AffineCamera)
+            and record.get("name") in SPECIMEN_NAMES + tuple(SPECIMEN_ALIASES))
 
 
 def _locate_anchors(config, dataset, images, tracking):
@@ -238,9 +257,12 @@ def _model_anchors(config, dataset, images):
     references = render_model_views(model_specimen(record), camera,
                                     [f.pose for f in dataset.frames], anchors_px=priors,
                                     settings=settings)
-    results = track_with_model(images, references, priors, compare=config.model_compare)
+    results = track_with_model(images, references, priors, motion=config.model_motion,
+                               compare=config.model_compare)
     return ([r.uv for r in results],
-            [{"confidence": r.confidence, "model": record["name"]} for r in results])
+            [{"confidence": r.confidence, "model": record["name"],
+              "rotation_deg": float(np.degrees(np.arctan2(r.deformation[2], r.deformation[0])))}
+             for r in results])
 
 
 #: Margin of the outline's disc beyond the fitted radius, in RMS residuals of the outline
