@@ -3,10 +3,16 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from semrecon import __version__
 from semrecon.cli import main
+from semrecon.cli.main import build_parser
 from tests.core.test_dataset import _tiny_dataset
+
+#: The subcommands' names, from the parser's subparsers action (argparse has no public way).
+SUBCOMMAND_NAMES = sorted(next(action.choices for action in build_parser()._actions
+                               if isinstance(action.choices, dict)))
 
 
 def test_version_and_help(capsys):
@@ -21,6 +27,16 @@ def test_console_script_runs():
     result = subprocess.run([sys.executable, "-m", "semrecon.cli.main", "--help"],
                             capture_output=True, text=True, check=False)
     assert result.returncode == 0 and "commands" in result.stdout
+
+
+@pytest.mark.parametrize("command", [None, *SUBCOMMAND_NAMES])
+def test_every_help_page_renders(command, capsys):
+    # argparse formats help texts with %: a literal "0.55 %" in one option's text broke
+    # `semrecon train --help` with a TypeError.
+    with pytest.raises(SystemExit) as done:
+        main(["--help"] if command is None else [command, "--help"])
+    assert done.value.code == 0
+    assert "usage: semrecon" in capsys.readouterr().out
 
 
 def test_usage_error_exits_2(capsys):

@@ -46,11 +46,12 @@ def add_config_arguments(
         default = (field.default if field.default is not dataclasses.MISSING
                    else field.default_factory() if field.default_factory is not dataclasses.MISSING
                    else None)
-        shown = "" if default is None else f" (default: {_show(default)})"
+        shown = "" if default is None or default == () else f" (default: {_show(default)})"
         kwargs: dict[str, Any] = {
             "dest": _dest(config_cls, field.name),
             "default": argparse.SUPPRESS,
-            "help": (meta.get("help") or "") + shown,
+            # argparse %-formats help texts ("%(default)s"); a literal "0.55 %" would not be
+            "help": ((meta.get("help") or "") + shown).replace("%", "%%"),
         }
         parse = meta.get("parse")
         if parse is not None:
