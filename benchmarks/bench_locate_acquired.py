@@ -43,7 +43,7 @@ WAYS = {
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dataset", type=Path, help="an acquired rotation dataset")
-    parser.add_argument("--json", help="also write the figures to this file")
+    parser.add_argument("--json", type=Path, help="also write the figures to this file")
     args = parser.parse_args()
     source = read_dataset(args.dataset)
     try:
@@ -67,10 +67,10 @@ def main() -> None:
                                     "max_px": float(error.max()),
                                     "worst_frame": int(np.argmax(error)),
                                     "seconds": time.perf_counter() - start}
-    print(json.dumps(report, indent=2))
+    text = json.dumps(report, indent=2)
+    print(text)
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as handle:
-            json.dump(report, handle, indent=2)
+        args.json.write_text(text + "\n")
 
 
 if __name__ == "__main__":

@@ -194,7 +194,7 @@ def test_preprocess_locates_the_anchor_on_the_specimen_model(tmp_path, capsys):
     out = read_dataset(tmp_path / "out")
     found = np.array([f.anchor_px for f in out.frames])
     # Measured: 0.18 px per axis at most; the template tracker with its default (affine)
-    # refinement is 10.4 px off by the third frame.
+    # refinement is 11.0 px off by the third frame.
     assert np.abs(found - truth).max() < 0.3
     assert out.metadata["preprocess"]["config"]["locate"] == "model"
     assert all(f.extra["preprocess"]["confidence"] > 0.9 for f in out.frames)
