@@ -16,6 +16,7 @@ from semrecon.geometry import normalize_axis, rotation_about_axis
 from semrecon.robot.calibration import calibrate_jacobian, calibrate_rotation_axis
 from semrecon.robot.control import InSituRotationController, fine_position
 from semrecon.robot.feedback import AnchorImaging
+from semrecon.robot.kinematics import perpendicular
 from semrecon.robot.observer import AnchorObserver
 from semrecon.robot.protocols import AnchorObservation, AnchorSensor, Nanorobot
 
@@ -24,19 +25,12 @@ __all__ = [
     "AngleStep",
     "build_controller",
     "calibrate_bench",
-    "perpendicular",
     "step_to_angle",
     "substep_limits",
 ]
 
 #: The rotary positioner's mounting direction, where the axis calibration starts from.
 NOMINAL_AXIS = (0.0, 1.0, 0.0)
-
-
-def perpendicular(vector, axis) -> np.ndarray:
-    """The part of ``vector`` perpendicular to the unit ``axis``."""
-    vector, axis = np.asarray(vector, float), np.asarray(axis, float)
-    return vector - (vector @ axis) * axis
 
 
 def calibrate_bench(robot: Nanorobot, sensor: AnchorSensor, target_px, *, calibrate: bool,

@@ -40,7 +40,6 @@ from semrecon.acquire.config import AcquireConfig
 from semrecon.acquire.insitu import (
     build_controller,
     calibrate_bench,
-    perpendicular,
     step_to_angle,
     substep_limits,
 )
@@ -51,6 +50,7 @@ from semrecon.core.errors import ConfigError
 from semrecon.core.progress import progress
 from semrecon.core.records import AffineCamera, Dataset
 from semrecon.geometry import default_anchor_px, default_t0_nm, rotation_series_pose
+from semrecon.robot.kinematics import perpendicular
 from semrecon.robot.positioners import GuardedNanorobot
 from semrecon.robot.safety import SafetyError
 

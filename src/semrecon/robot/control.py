@@ -25,6 +25,7 @@ import numpy as np
 from semrecon.core.errors import ConfigError
 from semrecon.core.records import StageReading
 from semrecon.geometry.rotations import rotation_about_axis
+from semrecon.robot.kinematics import perpendicular
 from semrecon.robot.observer import AnchorObserver
 from semrecon.robot.protocols import AnchorObservation, AnchorSensor, Nanorobot
 from semrecon.robot.safety import PositioningError
@@ -145,9 +146,7 @@ def rotation_substeps(delta_deg: float, axis, arm_nm, *, max_rotation_deg: float
     angle = abs(float(delta_deg))
     if angle == 0.0:
         return 1
-    axis = np.asarray(axis, dtype=np.float64)
-    arm = np.asarray(arm_nm, dtype=np.float64)
-    radius = float(np.linalg.norm(arm - (arm @ axis) * axis))
+    radius = float(np.linalg.norm(perpendicular(arm_nm, axis)))
     largest = float(max_rotation_deg)
     if 2.0 * radius > max_displacement_nm:
         largest = min(largest, float(np.degrees(2.0 * np.arcsin(max_displacement_nm

@@ -29,8 +29,15 @@ __all__ = [
     "RobotGeometry",
     "anchor_position",
     "kinematics_step",
+    "perpendicular",
     "rotate_about_line",
 ]
+
+
+def perpendicular(vector, axis) -> np.ndarray:
+    """The part of ``vector`` perpendicular to the unit ``axis`` (the same shape, (3,))."""
+    vector, axis = np.asarray(vector, float), np.asarray(axis, float)
+    return vector - (vector @ axis) * axis
 
 
 def _vector3(value, name: str) -> np.ndarray:
@@ -122,8 +129,7 @@ class RobotGeometry:
     @property
     def misalignment_nm(self) -> float:
         """Distance of the anchor from the rotation axis (nm)."""
-        along = self.anchor0_nm @ self.axis
-        return float(np.linalg.norm(self.anchor0_nm - along * self.axis))
+        return float(np.linalg.norm(perpendicular(self.anchor0_nm, self.axis)))
 
     def anchor_nm(self, reading: StageReading) -> np.ndarray:
         """The anchor's position in {M} at ``reading`` (closed form of eq. 1), shape (3,)."""
@@ -149,8 +155,8 @@ class RobotGeometry:
         """
         f = normalize_axis(axis, name="axis")
         direction = _vector3(direction_nm, "direction_nm")
-        perpendicular = direction - (direction @ f) * f
-        norm = np.linalg.norm(perpendicular)
+        across = perpendicular(direction, f)
+        norm = np.linalg.norm(across)
         if norm < 1e-9:
             raise ShapeError("direction_nm must not be parallel to the rotation axis.")
-        return RobotGeometry(f, misalignment_nm * perpendicular / norm)
+        return RobotGeometry(f, misalignment_nm * across / norm)
