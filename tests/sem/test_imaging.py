@@ -215,3 +215,14 @@ def test_drift_blurs_along_its_direction_but_keeps_the_image_centred():
     assert centroid_u(moved) == pytest.approx(centroid_u(still), abs=0.05)
     row = 24
     assert np.abs(np.diff(moved[row])).max() < 0.8 * np.abs(np.diff(still[row])).max()
+
+
+def test_settings_read_back_from_their_dict():
+    # What a dataset records (metadata["sem_settings"]) gives the same settings again; the
+    # derived interaction radius and keys of another version are left out.
+    settings = SemSettings(edge_gain=1.0, secant_exponent=1.3, blur_sigma_px=0.4)
+    recorded = settings.to_dict()
+    assert "interaction_radius_um_effective" in recorded
+    assert SemSettings.from_dict(recorded) == settings
+    assert SemSettings.from_dict({**recorded, "retired_option": 3}) == settings
+    assert SemSettings.from_dict({}) == SemSettings()

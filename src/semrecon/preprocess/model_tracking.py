@@ -62,6 +62,7 @@ from scipy import ndimage
 from semrecon.core import AffineCamera
 from semrecon.core.errors import ConfigError, ShapeError
 from semrecon.core.progress import progress
+from semrecon.geometry import default_anchor_px
 from semrecon.preprocess.segment import segment_foreground
 from semrecon.sem import SemSettings, get_specimen, render_view
 from semrecon.tracking import TrackingError, TrackResult
@@ -135,8 +136,7 @@ def render_model_views(specimen, camera, poses: Sequence, *, anchors_px=None,
     if not isinstance(camera, AffineCamera):
         raise ConfigError(f"model tracking needs the affine SEM camera (eq. 8), got "
                           f"{type(camera).__name__}.")
-    centre = ((camera.width - 1) / 2.0, (camera.height - 1) / 2.0)
-    anchors = (np.tile(centre, (len(poses), 1)) if anchors_px is None
+    anchors = (np.tile(default_anchor_px(camera), (len(poses), 1)) if anchors_px is None
                else np.asarray(anchors_px, dtype=np.float64))
     if anchors.shape != (len(poses), 2):
         raise ShapeError(f"anchors_px must be ({len(poses)}, 2) like the poses, got "

@@ -29,6 +29,7 @@ from semrecon.core.errors import ConfigError, DatasetError
 from semrecon.core.images import read_image, read_mask, write_image
 from semrecon.core.progress import progress
 from semrecon.core.records import AffineCamera, Dataset
+from semrecon.geometry import default_anchor_px
 from semrecon.preprocess.averaging import average_frames
 from semrecon.preprocess.crop import check_crop_box, crop_anchor, crop_camera, crop_image
 from semrecon.preprocess.denoise import DENOISE_METHODS, denoise_image, estimate_noise_sigma
@@ -234,9 +235,6 @@ def _model_anchors(config, dataset, images):
     none is recorded) and use the dataset's SE settings (``metadata["sem_settings"]``, the
     virtual SEM's defaults where there are none).
     """
-    if not isinstance(dataset.camera, AffineCamera):
-        raise ConfigError("locate=model needs the affine SEM camera (eq. 8); this dataset's "
-                          f"camera is {type(dataset.camera).__name__}.")
     if config.model is not None:
         record = {"name": config.model,
                   "parameters": parse_overrides(config.model, config.model_options)}
@@ -248,13 +246,10 @@ def _model_anchors(config, dataset, images):
     else:
         raise ConfigError("locate=model needs the specimen's shape and this dataset records "
                           "none; name a model (--model NAME, see `semrecon specimens`).")
-    settings = dataset.metadata.get("sem_settings") or {}
-    settings = SemSettings(**{key: value for key, value in settings.items()
-                              if key in SemSettings.__dataclass_fields__})
-    camera = dataset.camera
-    centre = ((camera.width - 1) / 2.0, (camera.height - 1) / 2.0)
+    settings = SemSettings.from_dict(dataset.metadata.get("sem_settings") or {})
+    centre = default_anchor_px(dataset.camera)
     priors = np.array([centre if f.anchor_px is None else f.anchor_px for f in dataset.frames])
-    references = render_model_views(model_specimen(record), camera,
+    references = render_model_views(model_specimen(record), dataset.camera,
                                     [f.pose for f in dataset.frames], anchors_px=priors,
                                     settings=settings)
     results = track_with_model(images, references, priors, motion=config.model_motion,

@@ -185,3 +185,13 @@ class SemSettings:
         values = dataclasses.asdict(self)
         values["interaction_radius_um_effective"] = self.interaction_radius
         return values
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> SemSettings:
+        """The settings :meth:`to_dict` wrote (e.g. a dataset's ``metadata["sem_settings"]``).
+
+        Keys that are not fields — the derived interaction radius, or an option another
+        version had — are left out; missing ones take their defaults.
+        """
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{key: value for key, value in values.items() if key in names})
